@@ -1,0 +1,1 @@
+"""ftrc_adversary: see the package description in package.xml."""

@@ -1,0 +1,1 @@
+"""ftrc_agent: see the package description in package.xml."""

@@ -1,0 +1,184 @@
+"""Digraph generators and graph files.
+
+A digraph on agents ``1..n`` (numbered as in the paper) is represented by
+its in-neighbour lists: ``in_neighbours[i]`` is the sorted tuple of agents
+``j`` with an edge ``(j, i)``, i.e. the agents that ``i`` hears from
+(Usevitch & Panagou, ACC 2020, Sec. II: :math:`\\mathcal V_i`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .errors import GraphError
+
+
+@dataclass(frozen=True, slots=True)
+class Digraph:
+    """A directed graph on agents ``1..n`` given by in-neighbour lists.
+
+    Parameters
+    ----------
+    n
+        Number of agents.
+    in_neighbours
+        ``in_neighbours[i - 1]`` is the sorted tuple of in-neighbours of
+        agent ``i`` (1-based ids).
+    """
+
+    n: int
+    in_neighbours: tuple[tuple[int, ...], ...]
+
+    def __post_init__(self) -> None:
+        if self.n < 1:
+            raise GraphError(f'a graph needs at least one agent, got n={self.n}')
+        if len(self.in_neighbours) != self.n:
+            raise GraphError(
+                f'in-neighbour lists for {len(self.in_neighbours)} agents, expected n={self.n}',
+            )
+        for i, row in enumerate(self.in_neighbours, start=1):
+            for j in row:
+                if not 1 <= j <= self.n:
+                    raise GraphError(f'agent {i}: in-neighbour {j} is out of range 1..{self.n}')
+                if j == i:
+                    raise GraphError(f'agent {i}: self loop (an agent is not its own in-neighbour)')
+            if len(set(row)) != len(row):
+                raise GraphError(f'agent {i}: repeated in-neighbour in {list(row)}')
+
+    def in_of(self, agent: int) -> tuple[int, ...]:
+        """In-neighbours of ``agent`` (1-based)."""
+        return self.in_neighbours[agent - 1]
+
+    def out_of(self, agent: int) -> tuple[int, ...]:
+        """Out-neighbours of ``agent``: the agents that hear from it."""
+        return tuple(i for i in range(1, self.n + 1) if agent in self.in_neighbours[i - 1])
+
+    def in_degrees(self) -> np.ndarray:
+        """In-degree of every agent, shape ``(n,)``."""
+        return np.array([len(row) for row in self.in_neighbours], dtype=np.int64)
+
+    def edges(self) -> list[tuple[int, int]]:
+        """All edges ``(j, i)``: agent ``i`` hears from ``j``."""
+        return [(j, i) for i, row in enumerate(self.in_neighbours, start=1) for j in row]
+
+    def in_masks(self) -> list[int]:
+        """In-neighbourhoods as bit masks, bit ``j - 1`` set for in-neighbour ``j``."""
+        return [sum(1 << (j - 1) for j in row) for row in self.in_neighbours]
+
+
+def from_in_neighbours(in_neighbours: Mapping[int, Sequence[int]], n: int | None = None) -> Digraph:
+    """Build a digraph from a mapping ``agent -> in-neighbours`` (1-based).
+
+    Agents missing from the mapping have no in-neighbours.
+
+    >>> from_in_neighbours({1: [2], 2: [1]}).in_neighbours
+    ((2,), (1,))
+    """
+    keys = [int(k) for k in in_neighbours]
+    size = n if n is not None else max(keys, default=0)
+    for k in keys:
+        if not 1 <= k <= size:
+            raise GraphError(f'agent {k} is out of range 1..{size}')
+    rows = []
+    for i in range(1, size + 1):
+        row = in_neighbours.get(i, in_neighbours.get(str(i), ()))  # type: ignore[call-overload]
+        try:
+            rows.append(tuple(sorted(int(j) for j in row)))
+        except (TypeError, ValueError) as err:
+            raise GraphError(f'agent {i}: in-neighbours must be a list of agent ids, got {row!r}') from err
+    return Digraph(n=size, in_neighbours=tuple(rows))
+
+
+def circulant(n: int, k: int) -> Digraph:
+    """Directed k-circulant digraph: agent ``i`` hears from ``i-1, ..., i-k`` (mod n).
+
+    This is the graph of the paper's simulation (n = 15, k = 11) as built in
+    the authors' code.
+
+    >>> circulant(4, 2).in_of(1)
+    (3, 4)
+    """
+    if not 0 <= k < n:
+        raise GraphError(f'circulant needs 0 <= k < n, got n={n}, k={k}')
+    rows = tuple(
+        tuple(sorted(((i - 1 - s) % n) + 1 for s in range(1, k + 1))) for i in range(1, n + 1)
+    )
+    return Digraph(n=n, in_neighbours=rows)
+
+
+def undirected_circulant(n: int, k: int) -> Digraph:
+    """Undirected circulant: agent ``i`` hears from ``i +- 1, ..., i +- k`` (mod n).
+
+    >>> undirected_circulant(5, 1).in_of(1)
+    (2, 5)
+    """
+    if not 0 <= 2 * k < n:
+        raise GraphError(f'undirected_circulant needs 0 <= 2k < n, got n={n}, k={k}')
+    rows = []
+    for i in range(n):
+        hood = {(i + s) % n for s in range(1, k + 1)} | {(i - s) % n for s in range(1, k + 1)}
+        rows.append(tuple(sorted(j + 1 for j in hood)))
+    return Digraph(n=n, in_neighbours=tuple(rows))
+
+
+def complete(n: int) -> Digraph:
+    """Complete digraph: every agent hears from every other.
+
+    >>> complete(3).in_of(2)
+    (1, 3)
+    """
+    return Digraph(
+        n=n, in_neighbours=tuple(tuple(j for j in range(1, n + 1) if j != i) for i in range(1, n + 1)),
+    )
+
+
+def erdos_renyi(n: int, p: float, rng: np.random.Generator) -> Digraph:
+    """Directed Erdos-Renyi digraph: each ordered pair is an edge with probability ``p``.
+
+    Parameters
+    ----------
+    n
+        Number of agents.
+    p
+        Edge probability in [0, 1].
+    rng
+        Source of randomness; pass ``numpy.random.default_rng(seed)``.
+    """
+    if not 0.0 <= p <= 1.0:
+        raise GraphError(f'erdos_renyi needs 0 <= p <= 1, got p={p}')
+    adjacency = rng.random((n, n)) < p
+    np.fill_diagonal(adjacency, False)
+    rows = tuple(tuple(int(j) + 1 for j in np.flatnonzero(adjacency[i])) for i in range(n))
+    return Digraph(n=n, in_neighbours=rows)
+
+
+def load_graph_file(path: Path) -> Digraph:
+    """Read explicit in-neighbour lists from a YAML file.
+
+    The file holds ``n`` and ``in_neighbours``, a mapping from agent id to
+    the list of agents it hears from::
+
+        n: 3
+        in_neighbours: {1: [2, 3], 2: [1], 3: [1, 2]}
+    """
+    import yaml
+
+    try:
+        data = yaml.safe_load(path.read_text(encoding='utf-8'))
+    except OSError as err:
+        raise GraphError(f'{path}: cannot read graph file ({err.strerror})') from err
+    except yaml.YAMLError as err:
+        raise GraphError(f'{path}: not valid YAML ({err})') from err
+    if not isinstance(data, dict) or 'in_neighbours' not in data:
+        raise GraphError(f'{path}: a graph file needs a mapping with key in_neighbours')
+    hood = data['in_neighbours']
+    if not isinstance(hood, dict):
+        raise GraphError(f'{path}: in_neighbours must map agent ids to lists')
+    try:
+        return from_in_neighbours(hood, n=int(data['n']) if 'n' in data else None)
+    except GraphError as err:
+        raise GraphError(f'{path}: {err}') from err

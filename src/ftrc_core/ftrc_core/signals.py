@@ -1,0 +1,234 @@
+"""Adversary signal models: what a misbehaving agent claims its state is.
+
+A signal is a deterministic function of the sample index ``step`` and the
+time ``t = step * dt`` [s], seeded where randomness enters, so that the live
+adversary node and the simulator produce the same stream.  It returns the
+*state* the adversary claims (the sender applies g), ``None`` for silence
+(a crashed sender), or a non-finite float for NaN/inf injection.
+
+Models (``model`` key of a signal spec):
+
+``constant``      ``value``
+``ramp``          ``start + slope * t``
+``sine``          ``offset + amplitude * sin(2 pi frequency_hz t + phase)``
+``square``        ``high`` for the first ``duty`` of each ``period_s``, else ``low``
+``random_walk``   ``start`` plus Gaussian steps of std ``step_std`` each sample
+``uniform_noise`` i.i.d. uniform in ``[low, high]`` each sample
+``pathological``  ``a`` and ``b`` alternating at every sample, no dwell time
+                  (Sec. II-B of the paper: rationals/irrationals, as close as a
+                  sampled system gets)
+``extreme``       ``margin`` beyond the largest (``side: high``) or smallest
+                  (``side: low``) state the adversary hears, to pull consensus
+``crash``         ``before`` (a signal spec) until ``at_s``, then silence
+``non_finite``    ``value`` (``nan``, ``inf``, ``-inf``) every ``every``-th
+                  sample, ``base`` (a signal spec) otherwise
+
+Byzantine ``split`` (different values to different recipients) is a
+per-recipient assignment, expanded by the scenario loader with
+:func:`split_recipients`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import SignalError
+
+MODELS: dict[str, tuple[set[str], set[str]]] = {
+    # model: (required keys, optional keys)
+    'constant': ({'value'}, set()),
+    'ramp': ({'start', 'slope'}, set()),
+    'sine': ({'amplitude', 'frequency_hz'}, {'offset', 'phase'}),
+    'square': ({'low', 'high', 'period_s'}, {'duty'}),
+    'random_walk': ({'start', 'step_std'}, set()),
+    'uniform_noise': ({'low', 'high'}, set()),
+    'pathological': ({'a', 'b'}, set()),
+    'extreme': ({'side'}, {'margin', 'fallback'}),
+    'crash': ({'at_s'}, {'before'}),
+    'non_finite': ({'value'}, {'every', 'base'}),
+}
+
+
+def _number(spec: Mapping[str, object], key: str, where: str, default: float | None = None) -> float:
+    if key not in spec:
+        if default is None:
+            raise SignalError(f'{where}: missing key {key!r}')
+        return default
+    value = spec[key]
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise SignalError(f'{where}.{key}: must be a finite number, got {value!r}')
+    return float(value)
+
+
+@dataclass(slots=True)
+class Signal:
+    """A compiled signal model; call :meth:`value` once per sample.
+
+    Parameters
+    ----------
+    spec
+        The validated signal spec (a mapping with ``model``).
+    seed
+        Integer seed sequence entropy for the random models.
+    """
+
+    spec: Mapping[str, object]
+    seed: Sequence[int]
+    before: Signal | None = None
+    base: Signal | None = None
+    _walk: list[float] = field(default_factory=list)
+    _walk_rng: np.random.Generator | None = None
+
+    @property
+    def model(self) -> str:
+        return str(self.spec['model'])
+
+    def value(self, step: int, t: float, heard: np.ndarray | None = None) -> float | None:
+        """Claimed state at sample ``step`` (time ``t`` [s]).
+
+        Parameters
+        ----------
+        step
+            Sample index, 0 at the start of the experiment.
+        t
+            Time since the start [s].
+        heard
+            States the adversary observes from its own in-neighbours (only
+            ``extreme`` uses them).
+        """
+        s = self.spec
+        model = self.model
+        if model == 'constant':
+            return float(s['value'])  # type: ignore[arg-type]
+        if model == 'ramp':
+            return float(s['start']) + float(s['slope']) * t  # type: ignore[arg-type]
+        if model == 'sine':
+            return float(s.get('offset', 0.0)) + float(s['amplitude']) * math.sin(  # type: ignore[arg-type]
+                2.0 * math.pi * float(s['frequency_hz']) * t + float(s.get('phase', 0.0)),  # type: ignore[arg-type]
+            )
+        if model == 'square':
+            period = float(s['period_s'])  # type: ignore[arg-type]
+            phase = (t % period) / period
+            return float(s['high'] if phase < float(s.get('duty', 0.5)) else s['low'])  # type: ignore[arg-type]
+        if model == 'pathological':
+            return float(s['a'] if step % 2 == 0 else s['b'])  # type: ignore[arg-type]
+        if model == 'uniform_noise':
+            rng = np.random.default_rng([*self.seed, step])
+            return float(rng.uniform(float(s['low']), float(s['high'])))  # type: ignore[arg-type]
+        if model == 'random_walk':
+            return self._walk_value(step)
+        if model == 'extreme':
+            finite = heard[np.isfinite(heard)] if heard is not None else np.empty(0)
+            margin = float(s.get('margin', 1.0))  # type: ignore[arg-type]
+            if finite.size == 0:
+                return float(s.get('fallback', 0.0))  # type: ignore[arg-type]
+            if s['side'] == 'high':
+                return float(finite.max()) + margin
+            return float(finite.min()) - margin
+        if model == 'crash':
+            if t >= float(s['at_s']):  # type: ignore[arg-type]
+                return None
+            assert self.before is not None
+            return self.before.value(step, t, heard)
+        if model == 'non_finite':
+            every = int(s.get('every', 1))  # type: ignore[call-overload]
+            if step % every == 0:
+                return float(str(s['value']))
+            assert self.base is not None
+            return self.base.value(step, t, heard)
+        raise SignalError(f'unknown signal model {model!r}')  # pragma: no cover (validated)
+
+    def _walk_value(self, step: int) -> float:
+        if self._walk_rng is None:
+            self._walk_rng = np.random.default_rng(list(self.seed))
+            self._walk.append(float(self.spec['start']))  # type: ignore[arg-type]
+        std = float(self.spec['step_std'])  # type: ignore[arg-type]
+        while len(self._walk) <= step:
+            self._walk.append(self._walk[-1] + float(self._walk_rng.normal(0.0, std)))
+        return self._walk[step]
+
+
+def validate_signal(spec: object, where: str) -> dict[str, object]:
+    """Check a signal spec and return it as a plain dict.
+
+    Raises
+    ------
+    SignalError
+        Naming ``where`` (the key path) and what is wrong.
+
+    >>> validate_signal({'model': 'constant', 'value': 3}, 'signal')['value']
+    3
+    >>> validate_signal({'model': 'sinus'}, 'adversaries[0].signal')
+    Traceback (most recent call last):
+    ...
+    ftrc_core.errors.SignalError: adversaries[0].signal.model: unknown model 'sinus'; known: constant, ramp, sine, square, random_walk, uniform_noise, pathological, extreme, crash, non_finite
+    """
+    if isinstance(spec, (int, float)) and not isinstance(spec, bool):
+        spec = {'model': 'constant', 'value': spec}
+    if not isinstance(spec, Mapping):
+        raise SignalError(f'{where}: a signal is a mapping with key model, got {spec!r}')
+    model = spec.get('model')
+    if model not in MODELS:
+        raise SignalError(f'{where}.model: unknown model {model!r}; known: {", ".join(MODELS)}')
+    required, optional = MODELS[str(model)]
+    unknown = set(spec) - required - optional - {'model'}
+    if unknown:
+        raise SignalError(f'{where}: unknown key(s) {sorted(unknown)} for model {model!r}')
+    missing = required - set(spec)
+    if missing:
+        raise SignalError(f'{where}: model {model!r} needs key(s) {sorted(missing)}')
+    out = dict(spec)
+    numeric = {'value', 'start', 'slope', 'amplitude', 'frequency_hz', 'offset', 'phase', 'low',
+               'high', 'period_s', 'duty', 'step_std', 'a', 'b', 'margin', 'fallback', 'at_s'}
+    if model == 'non_finite':
+        numeric.discard('value')
+        if str(spec['value']).lower() not in {'nan', 'inf', '-inf', '+inf'}:
+            raise SignalError(f"{where}.value: must be 'nan', 'inf' or '-inf', got {spec['value']!r}")
+        every = spec.get('every', 1)
+        if isinstance(every, bool) or not isinstance(every, int) or every < 1:
+            raise SignalError(f'{where}.every: must be a positive integer, got {every!r}')
+        out['base'] = validate_signal(spec.get('base', {'model': 'constant', 'value': 0.0}),
+                                      f'{where}.base')
+    for key in sorted(numeric & set(spec)):
+        _number(spec, key, where)
+    if model == 'extreme' and spec['side'] not in ('high', 'low'):
+        raise SignalError(f"{where}.side: must be 'high' or 'low', got {spec['side']!r}")
+    if model == 'square':
+        if _number(spec, 'period_s', where) <= 0:
+            raise SignalError(f'{where}.period_s: must be > 0')
+        if not 0.0 <= _number(spec, 'duty', where, 0.5) <= 1.0:
+            raise SignalError(f'{where}.duty: must be in [0, 1]')
+    if model == 'uniform_noise' and _number(spec, 'low', where) > _number(spec, 'high', where):
+        raise SignalError(f'{where}: low must not exceed high')
+    if model in ('random_walk',) and _number(spec, 'step_std', where) < 0:
+        raise SignalError(f'{where}.step_std: must be >= 0')
+    if model == 'crash':
+        out['before'] = validate_signal(spec.get('before', {'model': 'constant', 'value': 0.0}),
+                                        f'{where}.before')
+    return out
+
+
+def compile_signal(spec: Mapping[str, object], seed: Sequence[int]) -> Signal:
+    """Turn a validated spec into a :class:`Signal` seeded with ``seed``.
+
+    >>> compile_signal({'model': 'pathological', 'a': 0.0, 'b': 1.0}, [1]).value(3, 0.03)
+    1.0
+    """
+    before = compile_signal(spec['before'], [*seed, 1]) if spec['model'] == 'crash' else None  # type: ignore[arg-type]
+    base = compile_signal(spec['base'], [*seed, 2]) if spec['model'] == 'non_finite' else None  # type: ignore[arg-type]
+    return Signal(spec=spec, seed=tuple(seed), before=before, base=base)
+
+
+def split_recipients(recipients: Sequence[int], high: object, low: object) -> dict[int, object]:
+    """Byzantine split: ``high`` to the first half of the recipients, ``low`` to the rest.
+
+    >>> split_recipients([4, 1, 3], 9, -9)
+    {1: 9, 3: 9, 4: -9}
+    """
+    ordered = sorted(recipients)
+    half = (len(ordered) + 1) // 2
+    return {j: (high if index < half else low) for index, j in enumerate(ordered)}

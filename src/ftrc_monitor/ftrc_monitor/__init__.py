@@ -1,0 +1,1 @@
+"""ftrc_monitor: see the package description in package.xml."""
