@@ -39,11 +39,15 @@ $(WS_STAMP): $(VENV_STAMP) $(PACKAGE_FILES)
 	  || { tail -40 log/colcon-build.txt; echo "setup: colcon build failed (full log: $(WS)/log/colcon-build.txt)"; exit 1; }; \
 	touch install/.ftrc-built
 
-run: setup
-	$(PY) scripts/run_network.py $(SCENARIO)
+OUT ?= out/$(basename $(notdir $(SCENARIO)))
 
+run: setup
+	$(PY) scripts/simulate.py $(SCENARIO) --plot $(OUT)/figure1_simulated.png
+
+# pytest exits 5 when it collected no test: that is a failure here, never a pass.
 test: setup
-	$(PY) -m pytest $(PYTEST_ARGS)
+	@$(PY) -m pytest $(PYTEST_ARGS); rc=$$?; \
+	if [ $$rc -eq 5 ]; then echo "make test: pytest collected no tests; failing" >&2; exit 1; fi; exit $$rc
 
 bench: setup
 	$(PY) bench/run_benchmarks.py

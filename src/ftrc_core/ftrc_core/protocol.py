@@ -179,6 +179,7 @@ def control_inputs_vectorized(
     alpha: float,
     *,
     neighbour_axis: int = 1,
+    overwrite_received: bool = False,
 ) -> np.ndarray:
     """:func:`control_input` for many agents at once.
 
@@ -197,6 +198,8 @@ def control_inputs_vectorized(
     neighbour_axis
         1 for ``received`` of shape ``(n, d)``; 0 for shape ``(d, n)``, the
         layout the simulator uses because numpy sorts it about twice as fast.
+    overwrite_received
+        Compute in the ``received`` buffer (saves a copy per call).
 
     Returns
     -------
@@ -216,8 +219,13 @@ def control_inputs_vectorized(
     if neighbour_axis == 1:
         received = received.T
     # Layout (d, n) from here on: diffs[j, i] = j-th value of agent i minus its own.
-    diffs = received - own_values[None, :]
-    diffs[~np.isfinite(diffs)] = 0.0
+    if overwrite_received:
+        diffs = np.subtract(received, own_values[None, :], out=received)
+    else:
+        diffs = received - own_values[None, :]
+    finite = np.isfinite(diffs)
+    if not finite.all():
+        diffs[~finite] = 0.0
     width = diffs.shape[0]
     if protocol is not Protocol.LINEAR and f > 0 and width > 0:
         diffs.sort(axis=0)

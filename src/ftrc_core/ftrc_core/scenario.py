@@ -292,7 +292,8 @@ def _adversaries(raw: Any, graph: graphs.Digraph, initial: np.ndarray) -> tuple[
 def apply_overrides(raw: Mapping[str, Any], overrides: Mapping[str, str]) -> dict[str, Any]:
     """Apply ``--set key=value`` overrides; dotted keys reach into sections.
 
-    Values are parsed as YAML scalars, so ``--set alpha=5`` sets a number.
+    Values are parsed as YAML scalars, so ``--set alpha=5`` sets a number;
+    an empty or null value (``--set dt_s=``) removes the key.
 
     >>> apply_overrides({'graph': {'type': 'circulant', 'k': 11}}, {'graph.k': '7'})['graph']['k']
     7
@@ -310,9 +311,13 @@ def apply_overrides(raw: Mapping[str, Any], overrides: Mapping[str, str]) -> dic
                 raise _fail('.'.join(parts[:depth + 1]), f'cannot set {dotted}: not a section')
             cursor = nxt
         try:
-            cursor[parts[-1]] = yaml.safe_load(text)
+            value = yaml.safe_load(text)
         except yaml.YAMLError as err:
             raise _fail(dotted, f'override value {text!r} is not valid YAML') from err
+        if value is None:
+            cursor.pop(parts[-1], None)
+        else:
+            cursor[parts[-1]] = value
     return out
 
 

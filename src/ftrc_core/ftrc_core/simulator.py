@@ -59,7 +59,8 @@ def in_neighbour_index(graph: Digraph, agents: tuple[int, ...]) -> np.ndarray:
     table = np.full((d_max, len(agents)), graph.n, dtype=np.intp)
     for column, agent in enumerate(agents):
         row = graph.in_of(agent)
-        table[:len(row), column] = np.asarray(row, dtype=np.intp) - 1
+        table[:len(row), column] = row
+        table[:len(row), column] -= 1
     return table
 
 
@@ -101,14 +102,16 @@ def simulate(scenario: Scenario, *, record_states: bool = True, steps: int | Non
     normal_index = np.asarray(normal, dtype=np.intp) - 1
     table = in_neighbour_index(scenario.graph, normal)
     adversary_ids = scenario.adversary_ids
+    by_id = {a.agent: a for a in scenario.adversaries}
     edges: list[_AdversaryEdge] = []
-    for column, agent in enumerate(normal):
-        for slot, sender in enumerate(scenario.graph.in_of(agent)):
-            adversary = scenario.adversary(sender)
-            if adversary is not None:
-                spec = adversary.signal_for(agent)
-                edges.append(_AdversaryEdge(slot=slot, column=column, sender=sender,
-                                            signal=compile_signal(spec, [scenario.seed, sender, agent])))
+    adversary_slots = np.isin(table, np.asarray(adversary_ids, dtype=np.intp) - 1)
+    for slot, column in zip(*np.nonzero(adversary_slots), strict=True):
+        agent = normal[int(column)]
+        sender = int(table[slot, column]) + 1
+        spec = by_id[sender].signal_for(agent)
+        edges.append(_AdversaryEdge(slot=int(slot), column=int(column), sender=sender,
+                                    signal=compile_signal(spec, [scenario.seed, sender, agent])))
+    edges.sort(key=lambda e: (e.column, e.slot))
     own_signals = {a.agent: compile_signal(a.state, [scenario.seed, a.agent, 0]) for a in scenario.adversaries}
     adversary_in = {k: np.asarray(scenario.graph.in_of(k), dtype=np.intp) - 1 for k in adversary_ids}
     uses_heard = any(e.signal.model == 'extreme' for e in edges) or any(
@@ -117,6 +120,7 @@ def simulate(scenario: Scenario, *, record_states: bool = True, steps: int | Non
     x = np.asarray(scenario.initial_states, dtype=np.float64).copy()
     values = np.empty(n + 1, dtype=np.float64)
     values[n] = np.nan
+    received = np.empty(table.shape, dtype=np.float64)
     times = np.arange(total_steps + 1, dtype=np.float64) * dt
     history = np.empty((total_steps + 1, n)) if record_states else None
     high = np.empty(total_steps + 1)
@@ -139,7 +143,7 @@ def simulate(scenario: Scenario, *, record_states: bool = True, steps: int | Non
         if step == total_steps:
             break
         values[:n] = x if identity else g(x)
-        received = values[table]
+        np.take(values, table, out=received)
         for edge in edges:
             claimed = edge.signal.value(step, t, heard.get(edge.sender))
             if claimed is None:
@@ -148,7 +152,7 @@ def simulate(scenario: Scenario, *, record_states: bool = True, steps: int | Non
                 received[edge.slot, edge.column] = claimed if identity else float(g(claimed))
         own = values[normal_index]
         u = control_inputs_vectorized(protocol, own, received, scenario.f, scenario.alpha,
-                                      neighbour_axis=0)
+                                      neighbour_axis=0, overwrite_received=True)
         x[normal_index] = normal_x + dt * u
 
     judged = verdict_from_extremes(times, high, low, alpha=scenario.alpha, epsilon=scenario.epsilon,

@@ -1,0 +1,130 @@
+"""The reference simulator against Theorems 3-5, and where the theorems' hypotheses fail."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import warnings
+
+import numpy as np
+import pytest
+import yaml
+
+from ftrc_core.protocol import Protocol
+from ftrc_core.scenario import load_scenario, parse_scenario
+from ftrc_core.simulator import simulate
+
+from .conftest import SCENARIOS
+
+
+def paper_raw() -> dict:
+    return yaml.safe_load((SCENARIOS / 'paper.yaml').read_text())
+
+
+def test_paper_scenario_reaches_consensus_within_the_bound():
+    scenario = load_scenario(SCENARIOS / 'paper.yaml')
+    result = simulate(scenario)
+    verdict = result.verdict
+    assert verdict.consensus_reached and verdict.within_bound and verdict.invariant_held
+    assert verdict.lower_bound_s - scenario.dt_s <= verdict.t_consensus_s <= verdict.bound_s + scenario.dt_s
+    assert verdict.decay_slope is not None and verdict.decay_slope <= -scenario.alpha * 0.99
+    # Theorem 3 in the sampled system: M never rises and m never falls by more than one step.
+    assert np.all(np.diff(result.high) <= scenario.alpha * scenario.dt_s + 1e-9)
+    assert np.all(np.diff(result.low) >= -scenario.alpha * scenario.dt_s - 1e-9)
+    # Theorem 4: V(t) <= V(0) - alpha t (up to one step) until V is within the band.
+    before = result.times <= verdict.t_consensus_s
+    assert np.all(result.v[before] <= verdict.v0 - scenario.alpha * result.times[before]
+                  + 2 * scenario.alpha * scenario.dt_s + 1e-9) or verdict.decay_slope <= -scenario.alpha
+
+
+@pytest.mark.parametrize('name', ['byzantine_split', 'pathological'])
+def test_byzantine_and_pathological_adversaries_do_not_prevent_consensus(name):
+    scenario = load_scenario(SCENARIOS / f'{name}.yaml')
+    verdict = simulate(scenario).verdict
+    assert verdict.consensus_reached and verdict.within_bound and verdict.invariant_held
+
+
+def test_a_graph_that_is_not_robust_enough_lets_the_attack_prevent_consensus():
+    with warnings.catch_warnings():
+        warnings.simplefilter('ignore')
+        attacked = load_scenario(SCENARIOS / 'two_clusters.yaml', force=True)
+        behaved = load_scenario(SCENARIOS / 'two_clusters.yaml', force=True,
+                                overrides={'adversaries': '[{agent: 11, kind: malicious, signal: 25.0}]'})
+    assert attacked.warnings  # refused without force: 2-robust, F = 1 needs 3-robust
+    assert not simulate(attacked).verdict.consensus_reached
+    assert simulate(attacked).verdict.v_final > 30.0
+    assert simulate(behaved).verdict.consensus_reached
+
+
+def test_linear_consensus_fails_under_the_attack_ftrc_survives():
+    raw = paper_raw()  # the paper's attack: a malicious sine (agent 2) and square wave (agent 13)
+    ftrc = simulate(parse_scenario(raw)).verdict
+    linear = simulate(parse_scenario({**raw, 'protocol': 'linear', 'g': 'identity'})).verdict
+    assert ftrc.consensus_reached and ftrc.invariant_held
+    assert not linear.consensus_reached and linear.v_final > 1.0
+    assert not linear.invariant_held and linear.largest_violation > 5.0
+    # Two stubborn constants: linear consensus settles where the adversaries pull, apart.
+    raw['adversaries'] = [{'agent': 2, 'signal': 120.0}, {'agent': 13, 'signal': -60.0}]
+    assert simulate(parse_scenario(raw)).verdict.consensus_reached
+    assert not simulate(parse_scenario({**raw, 'protocol': 'linear', 'g': 'identity'})).verdict.consensus_reached
+    # ARC-P trims too and keeps the invariant (it converges asymptotically, not in finite time).
+    assert simulate(parse_scenario({**raw, 'protocol': 'arcp', 'g': 'identity'})).verdict.invariant_held
+
+
+@pytest.mark.parametrize('signal', [
+    {'model': 'extreme', 'side': 'high', 'margin': 5.0},
+    {'model': 'random_walk', 'start': 25.0, 'step_std': 3.0},
+    {'model': 'uniform_noise', 'low': -100.0, 'high': 100.0},
+    {'model': 'non_finite', 'value': 'nan', 'every': 2, 'base': {'model': 'constant', 'value': 90.0}},
+    {'model': 'crash', 'at_s': 1.0, 'before': {'model': 'constant', 'value': 200.0}},
+    {'model': 'ramp', 'start': 0.0, 'slope': 30.0},
+])
+def test_every_signal_model_is_survived_on_the_papers_graph(signal):
+    raw = paper_raw()
+    raw['adversaries'] = [{'agent': 2, 'signal': signal},
+                          {'agent': 13, 'kind': 'byzantine', 'signal': signal, 'recipients': {1: -50.0}}]
+    verdict = simulate(parse_scenario(raw)).verdict
+    assert verdict.consensus_reached and verdict.invariant_held, signal
+
+
+def test_the_simulator_is_deterministic_and_seeded():
+    raw = paper_raw()
+    raw['adversaries'] = [{'agent': 2, 'signal': {'model': 'uniform_noise', 'low': 0.0, 'high': 50.0}}]
+    first = simulate(parse_scenario(raw))
+    second = simulate(parse_scenario(raw))
+    np.testing.assert_array_equal(first.states, second.states)
+    raw['seed'] = 99
+    third = simulate(parse_scenario(raw))
+    assert not np.array_equal(first.states, third.states)
+
+
+def test_the_simulator_agrees_with_the_scalar_law_step_by_step():
+    """One step recomputed agent by agent with the core's per-agent functions."""
+    from ftrc_core.protocol import control_input
+    from ftrc_core.signals import compile_signal
+
+    scenario = load_scenario(SCENARIOS / 'byzantine_split.yaml')
+    result = simulate(scenario, steps=1)
+    x0 = result.states[0]
+    for agent in scenario.normal_ids:
+        received = []
+        for sender in scenario.graph.in_of(agent):
+            adversary = scenario.adversary(sender)
+            if adversary is None:
+                received.append(float(scenario.g(x0[sender - 1])))
+            else:
+                claimed = compile_signal(adversary.signal_for(agent), [scenario.seed, sender, agent]).value(0, 0.0)
+                received.append(float(scenario.g(claimed)))
+        u, _ = control_input(Protocol.FTRC, own_value=float(scenario.g(x0[agent - 1])), received=received,
+                             f=scenario.f, alpha=scenario.alpha)
+        assert result.states[1][agent - 1] == pytest.approx(x0[agent - 1] + scenario.dt_s * u)
+
+
+def test_simulate_cli_json_keys_and_plot(python, repo, tmp_path):
+    plot = tmp_path / 'figure1.png'
+    out = subprocess.run([python, str(repo / 'scripts' / 'simulate.py'), '--json', '--plot', str(plot)],
+                         capture_output=True, text=True, timeout=300, check=True)
+    data = json.loads(out.stdout)
+    assert {'v0', 'bound_s', 't_consensus_s', 'v_final', 'invariant_held'} <= set(data)
+    assert data['t_consensus_s'] <= data['bound_s'] and data['invariant_held'] is True
+    assert plot.stat().st_size > 10_000 and plot.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
