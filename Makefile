@@ -39,10 +39,10 @@ $(WS_STAMP): $(VENV_STAMP) $(PACKAGE_FILES)
 	  || { tail -40 log/colcon-build.txt; echo "setup: colcon build failed (full log: $(WS)/log/colcon-build.txt)"; exit 1; }; \
 	touch install/.ftrc-built
 
-OUT ?= out/$(basename $(notdir $(SCENARIO)))
+RUN_ARGS ?=
 
 run: setup
-	$(PY) scripts/simulate.py $(SCENARIO) --plot $(OUT)/figure1_simulated.png
+	$(PY) scripts/run_network.py $(SCENARIO) $(RUN_ARGS)
 
 # pytest exits 5 when it collected no test: that is a failure here, never a pass.
 test: setup

@@ -18,5 +18,7 @@ setup(
     maintainer_email='maintainers@users.noreply.github.com',
     description='ftrc_adversary for the FTRC-P reference implementation.',
     license='BSD-3-Clause',
-    entry_points={'console_scripts': []},
+    entry_points={'console_scripts': [
+        'ftrc_adversary = ftrc_adversary.adversary_node:main',
+    ]},
 )

@@ -18,5 +18,8 @@ setup(
     maintainer_email='maintainers@users.noreply.github.com',
     description='ftrc_agent for the FTRC-P reference implementation.',
     license='BSD-3-Clause',
-    entry_points={'console_scripts': []},
+    entry_points={'console_scripts': [
+        'ftrc_agent = ftrc_agent.agent_node:main',
+        'ftrc_agent_host = ftrc_agent.agent_host:main',
+    ]},
 )

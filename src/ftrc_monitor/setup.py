@@ -18,5 +18,7 @@ setup(
     maintainer_email='maintainers@users.noreply.github.com',
     description='ftrc_monitor for the FTRC-P reference implementation.',
     license='BSD-3-Clause',
-    entry_points={'console_scripts': []},
+    entry_points={'console_scripts': [
+        'ftrc_monitor = ftrc_monitor.monitor_node:main',
+    ]},
 )

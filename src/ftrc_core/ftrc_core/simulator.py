@@ -103,14 +103,19 @@ def simulate(scenario: Scenario, *, record_states: bool = True, steps: int | Non
     table = in_neighbour_index(scenario.graph, normal)
     adversary_ids = scenario.adversary_ids
     by_id = {a.agent: a for a in scenario.adversaries}
+    # A malicious adversary sends one stream to all (seeded with recipient 0, like its own
+    # state); a Byzantine one a stream per recipient j, seeded with (seed, k, j).  The live
+    # adversary node seeds the same way.
+    broadcasts = {a.agent: compile_signal(a.signal, [scenario.seed, a.agent, 0])
+                  for a in scenario.adversaries if a.kind == 'malicious'}
     edges: list[_AdversaryEdge] = []
     adversary_slots = np.isin(table, np.asarray(adversary_ids, dtype=np.intp) - 1)
     for slot, column in zip(*np.nonzero(adversary_slots), strict=True):
         agent = normal[int(column)]
         sender = int(table[slot, column]) + 1
-        spec = by_id[sender].signal_for(agent)
-        edges.append(_AdversaryEdge(slot=int(slot), column=int(column), sender=sender,
-                                    signal=compile_signal(spec, [scenario.seed, sender, agent])))
+        signal = broadcasts.get(sender) or compile_signal(by_id[sender].signal_for(agent),
+                                                          [scenario.seed, sender, agent])
+        edges.append(_AdversaryEdge(slot=int(slot), column=int(column), sender=sender, signal=signal))
     edges.sort(key=lambda e: (e.column, e.slot))
     own_signals = {a.agent: compile_signal(a.state, [scenario.seed, a.agent, 0]) for a in scenario.adversaries}
     adversary_in = {k: np.asarray(scenario.graph.in_of(k), dtype=np.intp) - 1 for k in adversary_ids}
@@ -144,8 +149,12 @@ def simulate(scenario: Scenario, *, record_states: bool = True, steps: int | Non
             break
         values[:n] = x if identity else g(x)
         np.take(values, table, out=received)
+        claims = {k: signal.value(step, t, heard.get(k)) for k, signal in broadcasts.items()}
         for edge in edges:
-            claimed = edge.signal.value(step, t, heard.get(edge.sender))
+            if edge.sender in claims:
+                claimed = claims[edge.sender]
+            else:
+                claimed = edge.signal.value(step, t, heard.get(edge.sender))
             if claimed is None:
                 received[edge.slot, edge.column] = np.nan
             else:

@@ -1,0 +1,489 @@
+#!/usr/bin/env python3
+"""Run a scenario as a live ROS 2 network: one OS process per agent, adversary and the monitor.
+
+With no arguments it runs scenarios/paper.yaml (the paper's Sec. V).  It
+validates the scenario with ftrc_core, starts every node, waits until each
+agent has heard from all its in-edges, announces a common start time on
+/ftrc/start, shows V while the experiment runs, and ends with a summary that
+it also writes as summary.json next to the bag.
+
+Watch a run from a ROS 2 Jazzy install on the same machine (same domain):
+  ROS_DOMAIN_ID=<printed id> ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST ros2 topic echo /ftrc/monitor/v
+
+Multi-host: start the same scenario on each machine with --only (for example
+--only agents:1-7 on one, --only agents:8-15,monitor on the other) and the
+same --domain-id and --discovery subnet; the runner that starts the monitor
+announces the start and writes the summary.
+
+exit codes: 0 the run completed (whatever the verdict), 1 it could not
+(discovery timed out, the monitor failed), 2 bad input, 130 interrupted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import random
+import shutil
+import signal
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import yaml
+from ftrc_cli.common import REPO, CliError, add_scenario_arguments, run, scenario_from_args
+from ftrc_cli.processes import Child, ProcessGroup
+from ftrc_cli.shm import clean_stale_fastdds_segments
+
+from ftrc_core import topics
+from ftrc_core.network import NodePlan, plan_network
+from ftrc_core.scenario import Scenario
+from ftrc_core.simulator import simulate
+
+WORKSPACE_INSTALL = REPO / 'ros2_ws' / 'install'
+MIN_FREE_BYTES = 64 * 2**20
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    add_scenario_arguments(parser)
+    parser.add_argument('--out', type=Path, metavar='DIR',
+                        help='output folder (must not exist; default out/<scenario name>/<UTC time>)')
+    parser.add_argument('--domain-id', type=int, metavar='ID',
+                        help='ROS_DOMAIN_ID for the run (default: $ROS_DOMAIN_ID, else a random free one in 1..100)')
+    parser.add_argument('--discovery', choices=['localhost', 'subnet'], default='localhost',
+                        help='ROS_AUTOMATIC_DISCOVERY_RANGE (default localhost: runs on one machine never mix)')
+    parser.add_argument('--nodes-per-process', type=int, default=1, metavar='N',
+                        help='host N agent nodes per process on one executor (default 1: a process per node)')
+    parser.add_argument('--only', metavar='PARTS',
+                        help="start only part of the scenario, e.g. 'agents:1-7', 'agents:8-15,monitor' (multi-host)")
+    parser.add_argument('--discovery-timeout', type=float, default=60.0, metavar='SECONDS',
+                        help='give up if the network is not connected after this long (default 60 s)')
+    parser.add_argument('--executor', choices=['events', 'single'], default='events',
+                        help="the nodes' executor (default events: rclpy's EventsExecutor)")
+    parser.add_argument('--storage', choices=['mcap', 'sqlite3'], help="override the scenario's bag storage")
+    parser.add_argument('--stale-after', type=float, default=0.5, metavar='SECONDS',
+                        help='an in-edge silent this long is dropped by the agent (default 0.5 s)')
+    parser.add_argument('--quiet', action='store_true', help='no progress lines, only the summary')
+
+
+# --- the parts of a scenario a runner starts --------------------------------------------------------
+
+def parse_only(spec: str | None, scenario: Scenario) -> set[str]:
+    """Labels of the nodes to start: ``agent 3``, ``adversary 13``, ``monitor``."""
+    everyone = {f'agent {i}' for i in scenario.normal_ids} | {f'adversary {k}' for k in scenario.adversary_ids}
+    everyone.add('monitor')
+    if not spec:
+        return everyone
+    chosen: set[str] = set()
+    for item in (part.strip() for part in spec.split(',')):
+        if not item:
+            continue
+        if item == 'monitor':
+            chosen.add('monitor')
+            continue
+        kind, _, ids = item.partition(':')
+        if kind not in ('agents', 'agent', 'adversaries', 'adversary'):
+            raise CliError(f"--only {spec!r}: unknown part {item!r} (use agents:1-7, adversaries, monitor)")
+        wanted = _id_range(ids, scenario.n, spec) if ids else set(range(1, scenario.n + 1))
+        for i in wanted:
+            if kind.startswith('agent'):
+                chosen.add(f'adversary {i}' if i in scenario.adversary_ids else f'agent {i}')
+            elif i in scenario.adversary_ids:
+                chosen.add(f'adversary {i}')
+    return chosen
+
+
+def _id_range(text: str, n: int, spec: str) -> set[int]:
+    out: set[int] = set()
+    for piece in text.split('+'):
+        low, _, high = piece.partition('-')
+        try:
+            first, last = int(low), int(high or low)
+        except ValueError:
+            raise CliError(f'--only {spec!r}: {piece!r} is not an id or a range like 1-7') from None
+        if not 1 <= first <= last <= n:
+            raise CliError(f'--only {spec!r}: {piece!r} is out of range 1..{n}')
+        out.update(range(first, last + 1))
+    return out
+
+
+# --- environment ----------------------------------------------------------------------------------
+
+def choose_domain(requested: int | None) -> int:
+    if requested is not None:
+        if not 0 <= requested <= 101:
+            raise CliError(f'--domain-id {requested}: must be in 0..101 (Fast DDS port range on Linux)')
+        return requested
+    if os.environ.get('ROS_DOMAIN_ID', '').isdigit():
+        return int(os.environ['ROS_DOMAIN_ID'])
+    return random.SystemRandom().randint(1, 100)
+
+
+def workspace_pythonpath() -> list[str]:
+    paths = sorted(str(p) for p in WORKSPACE_INSTALL.glob('*/lib/python3*/site-packages'))
+    if not paths:
+        raise CliError(f'{WORKSPACE_INSTALL} has no built packages: run `make setup` first')
+    return paths
+
+
+def child_environment(domain: int, discovery: str, executor: str) -> dict[str, str]:
+    env = dict(os.environ)
+    env['ROS_DOMAIN_ID'] = str(domain)
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = discovery.upper()
+    env['PYTHONPATH'] = os.pathsep.join([*workspace_pythonpath(), *filter(None, [env.get('PYTHONPATH')])])
+    env['PYTHONUNBUFFERED'] = '1'
+    env['FTRC_EXECUTOR'] = executor
+    env.setdefault('RCUTILS_COLORIZED_OUTPUT', '0')
+    return env
+
+
+def prepare_output(out: Path | None, scenario: Scenario) -> Path:
+    if out is None:
+        stamp = datetime.datetime.now(datetime.UTC).strftime('%Y%m%dT%H%M%SZ')
+        out = REPO / 'out' / scenario.name / stamp
+    if out.exists() and any(out.iterdir()):
+        raise CliError(f'--out {out}: exists and is not empty (nothing is overwritten)')
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / '.write-test'
+        probe.write_bytes(b'ok')
+        probe.unlink()
+    except OSError as err:
+        raise CliError(f'--out {out}: not writable ({err.strerror})') from err
+    free = shutil.disk_usage(out).free
+    if free < MIN_FREE_BYTES:
+        raise CliError(f'--out {out}: only {free / 2**20:.0f} MiB free; a run needs at least '
+                       f'{MIN_FREE_BYTES / 2**20:.0f} MiB')
+    latest = out.parent / 'latest'
+    if out.parent != out and (latest.is_symlink() or not latest.exists()):
+        try:
+            latest.unlink(missing_ok=True)
+            latest.symlink_to(out.name)
+        except OSError:
+            pass
+    return out
+
+
+# --- node processes -------------------------------------------------------------------------------
+
+def write_params(path: Path, plans: Sequence[NodePlan]) -> Path:
+    document = {f'{topics.NAMESPACE}/{plan.name}': {'ros__parameters': plan.parameters} for plan in plans}
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(yaml.safe_dump(document, sort_keys=False, width=1000), encoding='utf-8')
+    return path
+
+
+def spawn_network(group: ProcessGroup, plans: Sequence[NodePlan], out: Path, *, nodes_per_process: int,
+                  python: str) -> list[Child]:
+    params_dir, logs = out / 'params', out / 'logs'
+    agents = [p for p in plans if p.role == 'agent']
+    others = [p for p in plans if p.role != 'agent']
+    children = []
+    module = {'agent': 'ftrc_agent.agent_node', 'adversary': 'ftrc_adversary.adversary_node',
+              'monitor': 'ftrc_monitor.monitor_node'}
+    if nodes_per_process > 1:
+        for first in range(0, len(agents), nodes_per_process):
+            chunk = agents[first:first + nodes_per_process]
+            ids = ','.join(str(p.agent) for p in chunk)
+            label = f'agents {ids}'
+            params = write_params(params_dir / f'agents_{chunk[0].agent}-{chunk[-1].agent}.yaml', chunk)
+            command = [python, '-m', 'ftrc_agent.agent_host', '--agents', ids, '--ros-args',
+                       '--params-file', str(params)]
+            children.append(group.spawn(label, command, logs / f'agents_{chunk[0].agent}-{chunk[-1].agent}.log'))
+        singles = others
+    else:
+        singles = [*agents, *others]
+    for plan in singles:
+        params = write_params(params_dir / f'{plan.name}.yaml', [plan])
+        command = [python, '-m', module[plan.role], '--ros-args', '-r', f'__node:={plan.name}',
+                   '--params-file', str(params)]
+        children.append(group.spawn(plan.label, command, logs / f'{plan.name}.log'))
+    return children
+
+
+# --- the run ----------------------------------------------------------------------------------------
+
+class Runner:
+    """The runner's own ROS node: watches statuses and V, announces the start."""
+
+    def __init__(self, scenario: Scenario, run_id: str) -> None:
+        import rclpy
+        from rclpy.node import Node
+        from std_msgs.msg import Float64, Header, String
+
+        from ftrc_agent.ros_common import START_QOS, STATUS_QOS
+
+        self.rclpy = rclpy
+        rclpy.init(args=['run_network'], signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+        self.node = Node('run_network', namespace=topics.NAMESPACE)
+        self.header_class = Header
+        self.run_id = run_id
+        self.statuses: dict[str, dict[str, object]] = {}
+        self.v: float | None = None
+        self.start_pub = self.node.create_publisher(Header, topics.START_TOPIC, START_QOS)
+        for agent in range(1, scenario.n + 1):
+            label = f'adversary {agent}' if agent in scenario.adversary_ids else f'agent {agent}'
+            self.node.create_subscription(String, topics.status_topic(agent),
+                                          lambda msg, label=label: self._on_status(label, msg), STATUS_QOS)
+        self.node.create_subscription(String, topics.MONITOR_STATUS_TOPIC,
+                                      lambda msg: self._on_status('monitor', msg), STATUS_QOS)
+        self.node.create_subscription(Float64, topics.MONITOR_V_TOPIC, self._on_v, STATUS_QOS)
+        self.start_sub = self.node.create_subscription(Header, topics.START_TOPIC, self._on_start, START_QOS)
+        self.start_ns: int | None = None
+
+    def _on_status(self, label: str, msg: object) -> None:
+        try:
+            self.statuses[label] = json.loads(msg.data)  # type: ignore[attr-defined]
+        except ValueError:
+            pass
+
+    def _on_v(self, msg: object) -> None:
+        self.v = float(msg.data)  # type: ignore[attr-defined]
+
+    def _on_start(self, msg: object) -> None:
+        stamp = msg.stamp  # type: ignore[attr-defined]
+        self.start_ns = stamp.sec * 1_000_000_000 + stamp.nanosec
+
+    def spin(self, seconds: float) -> None:
+        deadline = time.monotonic() + seconds
+        while True:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                return
+            self.rclpy.spin_once(self.node, timeout_sec=min(remaining, 0.05))
+
+    def announce_start(self, lead_s: float) -> int:
+        start_ns = time.time_ns() + int(lead_s * 1e9)
+        msg = self.header_class()
+        msg.stamp.sec, msg.stamp.nanosec = divmod(start_ns, 1_000_000_000)
+        msg.frame_id = self.run_id
+        self.start_pub.publish(msg)
+        self.start_ns = start_ns
+        return start_ns
+
+    def close(self) -> None:
+        self.node.destroy_node()
+        self.rclpy.try_shutdown()
+
+
+class Interrupted(Exception):
+    """Ctrl-C or SIGTERM reached the runner."""
+
+
+def main(args: argparse.Namespace) -> int:
+    scenario = scenario_from_args(args)
+    if args.storage:
+        scenario.bag['storage'] = args.storage  # type: ignore[index]
+    if args.nodes_per_process < 1:
+        raise CliError(f'--nodes-per-process {args.nodes_per_process}: must be >= 1')
+    if args.discovery_timeout <= 0:
+        raise CliError(f'--discovery-timeout {args.discovery_timeout}: must be > 0')
+    chosen = parse_only(args.only, scenario)
+    leader = 'monitor' in chosen
+    domain = choose_domain(args.domain_id)
+    out = prepare_output(args.out, scenario)
+    env = child_environment(domain, args.discovery, args.executor)
+    os.environ.update({k: env[k] for k in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE')})
+    sys.path[:0] = [p for p in workspace_pythonpath() if p not in sys.path]
+    (out / 'scenario.yaml').write_text(scenario.to_yaml(), encoding='utf-8')
+    bag_path = out / 'bag'
+    plans = plan_network(scenario, stale_after_s=args.stale_after, bag_path=str(bag_path))
+    monitor_plan = next(p for p in plans if p.role == 'monitor')
+    monitor_plan.parameters['summary_path'] = str(out / 'monitor_summary.json')
+    plans = [p for p in plans if p.label in chosen]
+    run_id = out.name
+    stop_reason: list[str] = []
+
+    def on_signal(signum: int, _frame: object) -> None:
+        stop_reason.append(signal.Signals(signum).name)
+        raise Interrupted
+
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    say = (lambda *_a, **_k: None) if args.quiet else print
+    print(f'run: {scenario.source} ({scenario.name}): {len(plans)} nodes, ROS_DOMAIN_ID={domain}, '
+          f'discovery {args.discovery}, {scenario.rate_hz:g} Hz, {scenario.duration_s:g} s -> {out}', flush=True)
+    group = ProcessGroup(env=env, cwd=REPO)
+    runner: Runner | None = None
+    died: list[dict[str, object]] = []
+    result = 1
+    try:
+        children = spawn_network(group, plans, out, nodes_per_process=args.nodes_per_process,
+                                 python=sys.executable)
+        say(f'run: started {len(children)} processes (pids {", ".join(str(c.pid) for c in children)})', flush=True)
+        runner = Runner(scenario, run_id)
+        expected = {f'agent {i}' for i in scenario.normal_ids} | {f'adversary {k}' for k in scenario.adversary_ids}
+        if leader:
+            expected.add('monitor')
+
+        def watch_children() -> None:
+            for child in group.newly_dead():
+                code = child.process.returncode if child.process else None
+                died.append({'label': child.label, 'returncode': code, 'log': str(child.log_path)})
+                print(f'error: {child.label} (pid {child.pid}) exited with code {code}; last log lines:\n'
+                      + '\n'.join(f'  | {line}' for line in child.tail().splitlines()), file=sys.stderr, flush=True)
+
+        # Phase 1: discovery.
+        began = time.monotonic()
+        deadline = began + args.discovery_timeout
+        while True:
+            runner.spin(0.2)
+            watch_children()
+            ready = {label for label, status in runner.statuses.items() if status.get('ready')}
+            if leader and expected <= ready:
+                break
+            if not leader and runner.start_ns is not None:
+                break
+            if time.monotonic() > deadline:
+                missing = sorted(expected - ready, key=_label_order)
+                details = []
+                for label in missing:
+                    status = runner.statuses.get(label)
+                    if status is None:
+                        details.append(f'{label}: no status received')
+                    else:
+                        lost = status.get('missing') or []
+                        details.append(f'{label}: has not heard {", ".join(map(str, lost))}' if lost
+                                       else f'{label}: not ready')
+                print(f'error: discovery did not finish within {args.discovery_timeout:g} s; '
+                      + '; '.join(details), file=sys.stderr, flush=True)
+                return 1
+        discovery_s = time.monotonic() - began
+        say(f'run: network connected in {discovery_s:.2f} s', flush=True)
+
+        # Phase 2: the common start.
+        if leader:
+            start_ns = runner.announce_start(lead_s=0.5)
+        else:
+            assert runner.start_ns is not None
+            start_ns = runner.start_ns
+        end_ns = start_ns + int(scenario.duration_s * 1e9)
+
+        # Phase 3: the experiment.
+        next_report = start_ns
+        while time.time_ns() < end_ns + int(0.3e9):
+            runner.spin(0.1)
+            watch_children()
+            now = time.time_ns()
+            if now >= next_report and now >= start_ns:
+                v = 'n/a' if runner.v is None else f'{runner.v:9.4f}'
+                say(f'  t = {(now - start_ns) / 1e9:6.2f} s   V = {v}', flush=True)
+                next_report += int(1e9)
+
+        # Phase 4: collect the verdict and the agents' final figures.
+        summary_file = out / 'monitor_summary.json'
+        wait_until = time.monotonic() + 15.0
+        while time.monotonic() < wait_until:
+            runner.spin(0.1)
+            finals = [s for label, s in runner.statuses.items() if label.startswith('agent') and s.get('finished')]
+            monitor_done = (not leader) or summary_file.exists()
+            if monitor_done and len(finals) >= sum(1 for p in plans if p.role == 'agent'):
+                break
+        watch_children()
+        if leader:
+            result = write_summary(out, scenario, runner.statuses, summary_file, died, domain, discovery_s,
+                                   len(children), args)
+        else:
+            result = 0
+    except Interrupted:
+        print(f'\nrun: {stop_reason[-1] if stop_reason else "interrupted"}: stopping every node', file=sys.stderr,
+              flush=True)
+        result = 130
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, signal.SIG_IGN)
+        killed = group.stop()
+        if runner is not None:
+            runner.close()
+        removed = clean_stale_fastdds_segments()
+        if killed:
+            print(f'run: {len(killed)} process(es) needed SIGKILL: {", ".join(c.label for c in killed)}',
+                  file=sys.stderr)
+        if removed:
+            say(f'run: removed {len(removed)} stale Fast DDS shared-memory files')
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+    return result
+
+
+def _label_order(label: str) -> tuple[int, int]:
+    role, _, number = label.partition(' ')
+    return ({'agent': 0, 'adversary': 1}.get(role, 2), int(number) if number.isdigit() else 0)
+
+
+def write_summary(out: Path, scenario: Scenario, statuses: dict[str, dict[str, object]], summary_file: Path,
+                  died: list[dict[str, object]], domain: int, discovery_s: float, processes: int,
+                  args: argparse.Namespace) -> int:
+    try:
+        verdict = json.loads(summary_file.read_text(encoding='utf-8'))
+    except (OSError, ValueError):
+        print(f'error: the monitor wrote no verdict ({summary_file}); see {out / "logs" / "monitor.log"}',
+              file=sys.stderr)
+        verdict = {}
+    agents = {label: s for label, s in statuses.items() if label.startswith('agent ')}
+    by_id = {int(label.split()[1]): s for label, s in agents.items()}
+    simulated = simulate(scenario, record_states=False).verdict
+    band = 2.0 * scenario.alpha * scenario.dt_s
+    summary: dict[str, object] = {
+        'v0': verdict.get('v0'),
+        'bound_s': verdict.get('bound_s'),
+        't_consensus_s': verdict.get('t_consensus_s'),
+        'v_final': verdict.get('v_final'),
+        'invariant_held': verdict.get('invariant_held'),
+        'consensus_reached': verdict.get('consensus_reached'),
+        'within_bound': verdict.get('within_bound'),
+        'lower_bound_s': verdict.get('lower_bound_s'),
+        'largest_violation': verdict.get('largest_violation'),
+        'decay_slope': verdict.get('decay_slope'),
+        'epsilon': scenario.epsilon,
+        'sampling_band': band,
+        'achieved_rate_hz': {str(i): by_id[i].get('achieved_rate_hz') for i in sorted(by_id)},
+        'late_tick_fraction': {str(i): by_id[i].get('late_tick_fraction') for i in sorted(by_id)},
+        'dropped_non_finite': {str(i): by_id[i].get('dropped_non_finite') for i in sorted(by_id)},
+        'agents_reporting': len(by_id),
+        'bag': verdict.get('bag', str(out / 'bag')),
+        'simulated': {'t_consensus_s': simulated.t_consensus_s, 'v_final': simulated.v_final,
+                      'invariant_held': simulated.invariant_held},
+        'scenario': scenario.source,
+        'name': scenario.name,
+        'rate_hz': scenario.rate_hz,
+        'duration_s': scenario.duration_s,
+        'domain_id': domain,
+        'discovery_s': discovery_s,
+        'processes': processes,
+        'nodes_per_process': args.nodes_per_process,
+        'executor': args.executor,
+        'died': died,
+        'monitor_samples': verdict.get('samples'),
+    }
+    (out / 'summary.json').write_text(json.dumps(summary, indent=2), encoding='utf-8')
+    rates = [r for r in summary['achieved_rate_hz'].values() if isinstance(r, (int, float))]  # type: ignore[union-attr]
+    lates = [r for r in summary['late_tick_fraction'].values() if isinstance(r, (int, float))]  # type: ignore[union-attr]
+    t_c = summary['t_consensus_s']
+    print('summary')
+    if verdict:
+        print(f"  V(0)                {summary['v0']:.4f}")
+        print(f"  bound V(0)/alpha    {summary['bound_s']:.3f} s")
+        print('  consensus           ' + (f"V <= {scenario.epsilon:g} from t = {t_c:.3f} s "
+                                          f"({'within' if summary['within_bound'] else 'NOT within'} the bound; "
+                                          f"simulated {simulated.t_consensus_s:.3f} s)"
+                                          if t_c is not None else 'NOT reached'))
+        print(f"  final V             {summary['v_final']:.4f}  (sampling band 2 alpha dt = {band:.3f})")
+        print(f"  condition (i)       {'held' if summary['invariant_held'] else 'VIOLATED'} "
+              f"(largest excursion {summary['largest_violation']:.4f}, tolerance alpha dt = "
+              f"{scenario.alpha * scenario.dt_s:.3f})")
+        print(f"  condition (ii)      {'held' if summary['consensus_reached'] else 'NOT held'} (V <= epsilon to the end)")
+    if rates:
+        print(f'  agents              {len(rates)} reporting, rate {min(rates):.1f}-{max(rates):.1f} Hz '
+              f'(target {scenario.rate_hz:g}), late ticks {max(lates):.2%} at most')
+    if died:
+        print(f"  died                {', '.join(str(d['label']) for d in died)}")
+    print(f"  bag                 {summary['bag']}")
+    print(f"  summary             {out / 'summary.json'}")
+    return 0 if verdict else 1
+
+
+if __name__ == '__main__':
+    raise SystemExit(run(add_arguments, main, description=__doc__))

@@ -1,0 +1,104 @@
+"""What every FTRC node shares: QoS profiles, parameter declaration, the main loop.
+
+QoS choices (the public contract, see the README):
+
+* control values (``/g``, ``/g/to_<j>``, ``/state``) are published RELIABLE,
+  KEEP_LAST 10, VOLATILE, so that a recorder that asks for reliability gets
+  every sample; agents subscribe BEST_EFFORT, KEEP_LAST 1: a control loop
+  wants the latest value, never a queue of stale ones, and never waits for a
+  retransmission;
+* ``/ftrc/start`` is RELIABLE + TRANSIENT_LOCAL, depth 1, so a node that
+  joins late still learns the common start time;
+* status and monitor topics are RELIABLE, KEEP_LAST 10, VOLATILE.
+
+Any ROS 2 subscriber with default QoS (RELIABLE, VOLATILE), such as
+``ros2 topic echo``, matches every publisher here.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Callable, Sequence
+from typing import Any
+
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+#: Publishers of control values: reliable so recorders can get every sample.
+VALUE_PUB_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                           durability=DurabilityPolicy.VOLATILE)
+#: Control-loop subscriptions: the latest value only.
+VALUE_SUB_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.BEST_EFFORT,
+                           durability=DurabilityPolicy.VOLATILE)
+#: The common start time, latched for late joiners.
+START_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
+#: Status and monitor outputs.
+STATUS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE)
+#: The recorder: reliable, deep enough not to lose a burst.
+RECORD_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200, reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE)
+
+
+def declare(node: Node, spec: Sequence[tuple[str, Any, str]]) -> dict[str, Any]:
+    """Declare ROS parameters ``(name, default, description)`` and return their values."""
+    values: dict[str, Any] = {}
+    for name, default, description in spec:
+        node.declare_parameter(name, default, ParameterDescriptor(description=description))
+        values[name] = node.get_parameter(name).value
+    return values
+
+
+def status_json(**fields: object) -> str:
+    """Status payload (JSON, one line) with the process id added."""
+    return json.dumps({**fields, 'pid': os.getpid()}, separators=(',', ':'))
+
+
+def make_executor(kind: str = 'events') -> Any:
+    """The executor for the control loop.
+
+    ``events`` (default) is rclpy's EventsExecutor: about half the CPU of the
+    SingleThreadedExecutor and sub-millisecond dispatch (docs/benchmarks.md);
+    ``single`` is the classic one.  The MultiThreadedExecutor is not offered:
+    it adds tens of ms per hop.
+    """
+    if kind == 'single':
+        from rclpy.executors import SingleThreadedExecutor
+
+        return SingleThreadedExecutor()
+    from rclpy.experimental import EventsExecutor
+
+    return EventsExecutor()
+
+
+def spin_nodes(make_nodes: Callable[[], Sequence[Node]], args: Sequence[str] | None, *,
+               executor_kind: str | None = None) -> int:
+    """``main()`` body in the demo_nodes_py shape, for one or several nodes in one process."""
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+
+    rclpy.init(args=args)
+    nodes: Sequence[Node] = []
+    try:
+        nodes = make_nodes()
+        executor = make_executor(executor_kind or os.environ.get('FTRC_EXECUTOR', 'events'))
+        for node in nodes:
+            executor.add_node(node)
+        # EventsExecutor.spin() of the Jazzy wheels (rclpy 7.1.x) busy-loops at 100% CPU and
+        # dispatches nothing; spin_once() works (tests/test_ros_nodes.py checks the rate).
+        context = rclpy.get_default_context()
+        while context.ok():
+            executor.spin_once(timeout_sec=0.25)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        for node in nodes:
+            close = getattr(node, 'close', None)
+            if close is not None:
+                close()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0

@@ -1,0 +1,67 @@
+"""Topic names of the public contract (ROS conventions, all under ``/ftrc``).
+
+Pure strings, no ROS import: the nodes, the runner, the recorder and the
+offline analysis agree on names through these functions.
+
+>>> g_topic(3), state_topic(3), edge_topic(13, 4)
+('/ftrc/agent_3/g', '/ftrc/agent_3/state', '/ftrc/agent_13/g/to_4')
+"""
+
+from __future__ import annotations
+
+import re
+
+NAMESPACE = '/ftrc'
+START_TOPIC = '/ftrc/start'
+MONITOR_V_TOPIC = '/ftrc/monitor/v'
+MONITOR_MAX_TOPIC = '/ftrc/monitor/max'
+MONITOR_MIN_TOPIC = '/ftrc/monitor/min'
+MONITOR_STATUS_TOPIC = '/ftrc/monitor/status'
+
+FLOAT64 = 'std_msgs/msg/Float64'
+STRING = 'std_msgs/msg/String'
+HEADER = 'std_msgs/msg/Header'
+
+_AGENT_TOPIC = re.compile(r'^/ftrc/agent_(\d+)/(g|state|status)$')
+_EDGE_TOPIC = re.compile(r'^/ftrc/agent_(\d+)/g/to_(\d+)$')
+
+
+def node_name(agent: int) -> str:
+    """ROS node name of agent ``agent`` (in namespace ``/ftrc``)."""
+    return f'agent_{agent}'
+
+
+def g_topic(agent: int) -> str:
+    """``g(x_i)`` as sent to the out-neighbours (std_msgs/Float64)."""
+    return f'{NAMESPACE}/agent_{agent}/g'
+
+
+def state_topic(agent: int) -> str:
+    """The true state ``x_i``, for observers only (std_msgs/Float64)."""
+    return f'{NAMESPACE}/agent_{agent}/state'
+
+
+def status_topic(agent: int) -> str:
+    """JSON status of a node: readiness, rate, counters (std_msgs/String)."""
+    return f'{NAMESPACE}/agent_{agent}/status'
+
+
+def edge_topic(sender: int, recipient: int) -> str:
+    """A Byzantine sender's private stream to one recipient (std_msgs/Float64)."""
+    return f'{NAMESPACE}/agent_{sender}/g/to_{recipient}'
+
+
+def parse_agent_topic(topic: str) -> tuple[int, str] | None:
+    """``(agent, kind)`` for ``/ftrc/agent_<i>/{g,state,status}``, else None.
+
+    >>> parse_agent_topic('/ftrc/agent_7/state'), parse_agent_topic('/other')
+    ((7, 'state'), None)
+    """
+    match = _AGENT_TOPIC.match(topic)
+    return (int(match.group(1)), match.group(2)) if match else None
+
+
+def parse_edge_topic(topic: str) -> tuple[int, int] | None:
+    """``(sender, recipient)`` for an edge topic, else None."""
+    match = _EDGE_TOPIC.match(topic)
+    return (int(match.group(1)), int(match.group(2))) if match else None

@@ -1,0 +1,233 @@
+"""The monitor: V, M, m over the normal agents, live FTRC checks, and the rosbag2 recording.
+
+It knows the normal set from its parameters (made from the scenario),
+records every ``/ftrc`` topic of the scenario as received (serialized bytes),
+computes ``M``, ``m`` and ``V = M - m`` at a fixed rate from the latest
+``/state`` of each normal agent and publishes them on ``/ftrc/monitor/{v,max,min}``.
+It watches condition (i) (every normal state in ``[m(0), M(0)]``) and the
+consensus time (``V <= epsilon`` to the end) live, and at the end of the run
+writes its verdict, computed by :mod:`ftrc_core.analysis`, to
+``summary_path`` and to ``/ftrc/monitor/status``.
+
+Run by hand::
+
+    python -m ftrc_monitor.monitor_node --ros-args -r __node:=monitor --params-file monitor.yaml
+"""
+
+from __future__ import annotations
+
+import json
+import struct
+import sys
+import time
+from functools import partial
+from pathlib import Path
+
+import numpy as np
+from rclpy.node import Node
+from rclpy.serialization import serialize_message
+from std_msgs.msg import Float64, Header, String
+
+from ftrc_agent.ros_common import RECORD_QOS, START_QOS, STATUS_QOS, declare, spin_nodes, status_json
+from ftrc_core import topics
+from ftrc_core.analysis import verdict_from_extremes
+
+from .recorder import BagRecorder
+
+PARAMETERS = (
+    ('normal_ids', [1], 'ids of the normal agents (V is taken over these)'),
+    ('adversary_ids', [0], 'ids of the adversaries ([0] for none)'),
+    ('initial_states', [0.0], 'x_i(0) of every agent 1..n: m(0) and M(0) of condition (i)'),
+    ('alpha', 10.0, 'gain alpha [state units / s]: the bound V(0)/alpha and the tolerance alpha*dt'),
+    ('epsilon', 0.5, 'consensus band: consensus when V stays <= epsilon'),
+    ('rate_hz', 100.0, 'rate at which V, M, m are computed and published [Hz]'),
+    ('control_rate_hz', 100.0, "the agents' control rate [Hz] (dt for the tolerances)"),
+    ('duration_s', 10.0, 'length of the experiment after the start [s]'),
+    ('record_topics', [''], 'topics to record into the bag'),
+    ('bag_path', '', "bag folder to create ('' records nothing)"),
+    ('bag_storage', 'mcap', 'mcap or sqlite3'),
+    ('scenario_yaml', '', "the scenario, stored in the bag's metadata"),
+    ('summary_path', '', "where to write the verdict as JSON at the end ('' for none)"),
+    ('stale_after_s', 0.5, 'an agent whose state is not heard for this long is reported silent [s]'),
+    ('flush_period_s', 0.5, 'the bag is pushed to disk this often [s]'),
+)
+
+
+def msgtype_of(topic: str) -> str:
+    """Message type of a project topic."""
+    if topic == topics.START_TOPIC:
+        return topics.HEADER
+    if topic.endswith('/status'):
+        return topics.STRING
+    return topics.FLOAT64
+
+
+def decode_float64(data: bytes) -> float:
+    """The value of a CDR-serialized std_msgs/Float64 (4-byte encapsulation header, then a double)."""
+    return struct.unpack_from('<d' if data[1] == 1 else '>d', data, 4)[0]
+
+
+class MonitorNode(Node):
+    """Computes V over the normal agents, checks FTRC live and records the bag."""
+
+    def __init__(self, node_name: str = 'monitor', *, namespace: str = topics.NAMESPACE) -> None:
+        super().__init__(node_name, namespace=namespace)
+        p = declare(self, PARAMETERS)
+        self.normal_ids = [int(i) for i in p['normal_ids']]
+        initial = np.asarray(p['initial_states'], dtype=np.float64)
+        normal_initial = initial[np.asarray(self.normal_ids) - 1]
+        self.m0, self.M0 = float(normal_initial.min()), float(normal_initial.max())
+        self.alpha = float(p['alpha'])
+        self.epsilon = float(p['epsilon'])
+        self.control_dt_s = 1.0 / float(p['control_rate_hz'])
+        self.tolerance = self.alpha * self.control_dt_s
+        self.duration_ns = int(1e9 * float(p['duration_s']))
+        self.stale_ns = int(1e9 * float(p['stale_after_s']))
+        self.summary_path = str(p['summary_path'])
+        self.record_topics = [t for t in p['record_topics'] if t]
+
+        self.recorder: BagRecorder | None = None
+        self.pending: list[tuple[str, int, bytes]] = []
+        if p['bag_path']:
+            own = [topics.MONITOR_V_TOPIC, topics.MONITOR_MAX_TOPIC, topics.MONITOR_MIN_TOPIC,
+                   topics.MONITOR_STATUS_TOPIC]
+            self.recorder = BagRecorder(path=Path(p['bag_path']), storage=str(p['bag_storage']),
+                                        topics=[(t, msgtype_of(t)) for t in [*self.record_topics, *own]],
+                                        scenario_yaml=str(p['scenario_yaml']))
+
+        self.column = {agent: index for index, agent in enumerate(self.normal_ids)}
+        self.latest_state: list[bytes | None] = [None] * len(self.normal_ids)
+        self.heard_ns = np.zeros(len(self.normal_ids), dtype=np.int64)
+        self.heard_topics: set[str] = set()
+        self.record_subs = []
+        for topic in self.record_topics:
+            msg_class = {topics.FLOAT64: Float64, topics.STRING: String, topics.HEADER: Header}[msgtype_of(topic)]
+            qos = START_QOS if topic == topics.START_TOPIC else RECORD_QOS
+            self.record_subs.append(
+                self.create_subscription(msg_class, topic, partial(self._on_raw, topic), qos, raw=True))
+        self.start_sub = self.create_subscription(Header, topics.START_TOPIC, self._on_start, START_QOS)
+        self.v_pub = self.create_publisher(Float64, topics.MONITOR_V_TOPIC, STATUS_QOS)
+        self.max_pub = self.create_publisher(Float64, topics.MONITOR_MAX_TOPIC, STATUS_QOS)
+        self.min_pub = self.create_publisher(Float64, topics.MONITOR_MIN_TOPIC, STATUS_QOS)
+        self.status_pub = self.create_publisher(String, topics.MONITOR_STATUS_TOPIC, STATUS_QOS)
+
+        self.start_ns: int | None = None
+        self.run_id = ''
+        self.times: list[float] = []
+        self.highs: list[float] = []
+        self.lows: list[float] = []
+        self.largest_violation = 0.0
+        self.consensus_since: float | None = None
+        self.finished = False
+        self.verdict: dict[str, object] | None = None
+        self.timer = self.create_timer(1.0 / float(p['rate_hz']), self._on_tick)
+        self.flush_timer = self.create_timer(float(p['flush_period_s']), self._flush)
+        self.status_timer = self.create_timer(0.5, self._publish_status)
+
+    # Callbacks: store, nothing else.
+    def _on_raw(self, topic: str, data: bytes) -> None:
+        now = time.time_ns()
+        self.pending.append((topic, now, data))
+        self.heard_topics.add(topic)
+        parsed = topics.parse_agent_topic(topic)
+        if parsed is not None and parsed[1] == 'state' and parsed[0] in self.column:
+            column = self.column[parsed[0]]
+            self.latest_state[column] = data
+            self.heard_ns[column] = now
+
+    def _on_start(self, msg: Header) -> None:
+        start = msg.stamp.sec * 1_000_000_000 + msg.stamp.nanosec
+        if self.start_ns != start:
+            self.start_ns = start
+            self.run_id = msg.frame_id
+
+    def _on_tick(self) -> None:
+        now = time.time_ns()
+        if self.start_ns is None or now < self.start_ns or self.finished:
+            return
+        t = (now - self.start_ns) / 1e9
+        if now - self.start_ns > self.duration_ns:
+            self._finish()
+            return
+        known = [decode_float64(raw) for raw in self.latest_state if raw is not None]
+        if not known:
+            return
+        high, low = max(known), min(known)
+        v = high - low
+        self.times.append(t)
+        self.highs.append(high)
+        self.lows.append(low)
+        self.largest_violation = max(self.largest_violation, high - self.M0, self.m0 - low)
+        if v <= self.epsilon:
+            if self.consensus_since is None:
+                self.consensus_since = t
+        else:
+            self.consensus_since = None
+        for publisher, topic, value in ((self.v_pub, topics.MONITOR_V_TOPIC, v),
+                                        (self.max_pub, topics.MONITOR_MAX_TOPIC, high),
+                                        (self.min_pub, topics.MONITOR_MIN_TOPIC, low)):
+            msg = Float64(data=value)
+            publisher.publish(msg)
+            if self.recorder is not None:
+                self.pending.append((topic, now, serialize_message(msg)))
+
+    def _finish(self) -> None:
+        self.finished = True
+        if self.times:
+            judged = verdict_from_extremes(np.asarray(self.times), np.asarray(self.highs), np.asarray(self.lows),
+                                           alpha=self.alpha, epsilon=self.epsilon, tolerance=self.tolerance,
+                                           tolerance_s=self.control_dt_s)
+            self.verdict = {**judged.as_dict(), 'samples': len(self.times),
+                            'm0_scenario': self.m0, 'M0_scenario': self.M0}
+        else:
+            self.verdict = {'samples': 0, 'error': 'no state of any normal agent was received'}
+        self._publish_status()
+        self._flush()
+        if self.recorder is not None:
+            self.recorder.close()
+            self.verdict['bag'] = str(self.recorder.path)
+        if self.summary_path:
+            Path(self.summary_path).write_text(json.dumps(self.verdict, indent=2), encoding='utf-8')
+        self.get_logger().info(f'finished: {json.dumps(self.verdict)}')
+
+    def _flush(self) -> None:
+        if self.recorder is None or self.recorder.closed:
+            self.pending.clear()
+            return
+        pending, self.pending = self.pending, []
+        for topic, stamp, data in pending:
+            self.recorder.write(topic, stamp, data)
+        self.recorder.flush()
+
+    def _publish_status(self) -> None:
+        now = time.time_ns()
+        silent = [agent for agent, column in self.column.items()
+                  if self.heard_ns[column] == 0 or now - self.heard_ns[column] > self.stale_ns]
+        missing_topics = sorted(set(self.record_topics) - self.heard_topics - {topics.START_TOPIC})
+        payload = status_json(
+            role='monitor', run=self.run_id, ready=not missing_topics, missing=missing_topics[:20],
+            missing_count=len(missing_topics), silent=silent, finished=self.finished,
+            v=(self.highs[-1] - self.lows[-1]) if self.highs else None,
+            t=self.times[-1] if self.times else None, consensus_since=self.consensus_since,
+            largest_violation=self.largest_violation,
+            recorded=self.recorder.messages if self.recorder else 0, verdict=self.verdict,
+        )
+        msg = String(data=payload)
+        self.status_pub.publish(msg)
+        if self.recorder is not None and not self.recorder.closed:
+            self.pending.append((topics.MONITOR_STATUS_TOPIC, now, serialize_message(msg)))
+
+    def close(self) -> None:
+        """Flush and close the bag (called on shutdown, also after Ctrl-C)."""
+        self._flush()
+        if self.recorder is not None:
+            self.recorder.close()
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point: ``python -m ftrc_monitor.monitor_node --ros-args ...``."""
+    return spin_nodes(lambda: [MonitorNode()], sys.argv if args is None else args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
