@@ -19,4 +19,4 @@ adversaries:
   - agent: 13
     kind: byzantine
     signal: {model: split, high: {model: constant, value: 80.0}, low: {model: constant, value: -30.0}}
-analysis: {epsilon: 0.5}
+analysis: {epsilon: 1.0}

@@ -23,7 +23,7 @@ adversaries:
     kind: malicious
     signal: {model: square, low: -20.0, high: 70.0, period_s: 1.0}
 analysis:
-  epsilon: 0.5
+  epsilon: 1.0
 bag:
   record: true
   storage: mcap

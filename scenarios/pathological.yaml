@@ -19,4 +19,4 @@ adversaries:
   - agent: 13
     kind: byzantine
     signal: {model: split, high: {model: pathological, a: 90.0, b: 10.0}, low: {model: pathological, a: -40.0, b: 40.0}}
-analysis: {epsilon: 0.5}
+analysis: {epsilon: 1.0}

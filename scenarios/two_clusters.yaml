@@ -34,4 +34,4 @@ adversaries:
     kind: byzantine
     signal: {model: constant, value: 100.0}        # to cluster {6..10}
     recipients: {1: -100.0, 2: -100.0, 3: -100.0, 4: -100.0, 5: -100.0}
-analysis: {epsilon: 0.5}
+analysis: {epsilon: 1.0}

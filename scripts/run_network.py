@@ -169,10 +169,18 @@ def prepare_output(out: Path | None, scenario: Scenario) -> Path:
 
 # --- node processes -------------------------------------------------------------------------------
 
+class _NoAliasDumper(yaml.SafeDumper):
+    """rcl's parameter-file parser refuses YAML anchors and aliases."""
+
+    def ignore_aliases(self, data: object) -> bool:
+        return True
+
+
 def write_params(path: Path, plans: Sequence[NodePlan]) -> Path:
+    """A ROS 2 parameter file with one ``/ftrc/<node>`` section per plan."""
     document = {f'{topics.NAMESPACE}/{plan.name}': {'ros__parameters': plan.parameters} for plan in plans}
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(yaml.safe_dump(document, sort_keys=False, width=1000), encoding='utf-8')
+    path.write_text(yaml.dump(document, Dumper=_NoAliasDumper, sort_keys=False, width=1000), encoding='utf-8')
     return path
 
 
@@ -312,6 +320,8 @@ def main(args: argparse.Namespace) -> int:
     try:
         children = spawn_network(group, plans, out, nodes_per_process=args.nodes_per_process,
                                  python=sys.executable)
+        (out / 'processes.json').write_text(json.dumps(
+            [{'label': c.label, 'pid': c.pid, 'log': str(c.log_path)} for c in children], indent=2), encoding='utf-8')
         say(f'run: started {len(children)} processes (pids {", ".join(str(c.pid) for c in children)})', flush=True)
         runner = Runner(scenario, run_id)
         expected = {f'agent {i}' for i in scenario.normal_ids} | {f'adversary {k}' for k in scenario.adversary_ids}
@@ -331,6 +341,10 @@ def main(args: argparse.Namespace) -> int:
         while True:
             runner.spin(0.2)
             watch_children()
+            if died:
+                print(f'error: {died[0]["label"]} died before the network was connected; see {died[0]["log"]}',
+                      file=sys.stderr, flush=True)
+                return 1
             ready = {label for label, status in runner.statuses.items() if status.get('ready')}
             if leader and expected <= ready:
                 break

@@ -1,0 +1,147 @@
+"""Multi-process integration tests: real node processes, assertions on what they published and recorded.
+
+Each test runs scripts/run_network.py with its own ROS_DOMAIN_ID and
+localhost-only discovery, waits with deadlines, and kills every process group
+it started in a finally block.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+
+import pytest
+
+from ftrc_core.scenario import load_scenario
+from ftrc_core.simulator import simulate
+
+from .ros_helpers import (
+    REPO,
+    LiveRun,
+    alive,
+    bag_topics,
+    child_pids,
+    fresh_domain,
+    kill_group,
+    ros_env,
+    run_network,
+    wait_for,
+)
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+
+def test_paper_scenario_converges_as_16_processes_and_agrees_with_the_simulator(tmp_path):
+    result = run_network(tmp_path / 'run')
+    assert result.returncode == 0, result.stderr
+    summary = result.summary
+    print(json.dumps({k: summary[k] for k in ('v0', 'bound_s', 't_consensus_s', 'v_final', 'discovery_s')}))
+    assert summary['processes'] == 16
+    assert summary['consensus_reached'] and summary['within_bound'] and summary['invariant_held']
+    simulated = simulate(load_scenario(REPO / 'scenarios' / 'paper.yaml')).verdict.t_consensus_s
+    assert abs(summary['t_consensus_s'] - simulated) <= 0.15 * simulated
+    # every normal agent reported its rate and kept it
+    assert len(summary['achieved_rate_hz']) == 13
+    assert min(summary['achieved_rate_hz'].values()) >= 0.9 * summary['rate_hz']
+    topics = bag_topics(result.out / 'bag')
+    for agent in range(1, 16):
+        assert topics.get(f'/ftrc/agent_{agent}/g', 0) > 100, agent
+        assert topics.get(f'/ftrc/agent_{agent}/state', 0) > 100, agent
+    assert topics.get('/ftrc/monitor/v', 0) > 100 and topics.get('/ftrc/start') == 1
+    assert 'ftrc.scenario' in (result.out / 'bag' / 'metadata.yaml').read_text()
+    assert not alive(child_pids(result.out))
+
+
+@pytest.mark.parametrize('name', ['byzantine_split', 'pathological'])
+def test_byzantine_and_pathological_adversaries_do_not_prevent_consensus(tmp_path, name):
+    result = run_network(tmp_path / 'run', str(REPO / 'scenarios' / f'{name}.yaml'), '--duration', '5')
+    assert result.returncode == 0, result.stderr
+    summary = result.summary
+    assert summary['consensus_reached'] and summary['invariant_held'], summary
+    if name == 'byzantine_split':
+        topics = bag_topics(result.out / 'bag')
+        edges = [t for t in topics if t.startswith('/ftrc/agent_13/g/to_')]
+        assert len(edges) == 11 and all(topics[t] > 100 for t in edges)
+
+
+def test_a_crashed_adversary_is_survived(tmp_path):
+    def kill_adversary_mid_run(run: LiveRun) -> None:
+        assert wait_for(lambda: run.saw('t =   2.'), 90), ''.join(run.stdout + run.stderr)
+        entries = json.loads((run.out / 'processes.json').read_text())
+        pid = next(e['pid'] for e in entries if e['label'] == 'adversary 13')
+        os.killpg(pid, signal.SIGKILL)
+
+    result = run_network(tmp_path / 'run', '--duration', '6', during=kill_adversary_mid_run)
+    assert result.returncode == 0, result.stderr
+    summary = result.summary
+    assert [d['label'] for d in summary['died']] == ['adversary 13']
+    assert 'adversary 13' in result.stderr and 'exited' in result.stderr
+    assert summary['consensus_reached'] and summary['invariant_held']
+
+
+def test_nodes_per_process_mode(tmp_path):
+    result = run_network(tmp_path / 'run', '--nodes-per-process', '7', '--duration', '4')
+    assert result.returncode == 0, result.stderr
+    summary = result.summary
+    assert summary['processes'] == 2 + 2 + 1  # 13 agents in 2 hosts, 2 adversaries, the monitor
+    assert summary['consensus_reached'] and summary['invariant_held']
+    assert len(summary['achieved_rate_hz']) == 13
+
+
+def test_ctrl_c_stops_every_child_and_leaves_a_readable_bag(tmp_path):
+    def interrupt_mid_run(run: LiveRun) -> None:
+        assert wait_for(lambda: run.saw('t =   1.'), 90), ''.join(run.stdout + run.stderr)
+        os.kill(run.process.pid, signal.SIGINT)
+
+    result = run_network(tmp_path / 'run', '--duration', '30', during=interrupt_mid_run, timeout_s=90)
+    assert result.returncode == 130, result.stderr
+    pids = child_pids(result.out)
+    assert len(pids) == 16 and not alive(pids)
+    topics = bag_topics(result.out / 'bag')  # metadata.yaml written: the monitor closed the bag
+    assert topics.get('/ftrc/monitor/v', 0) > 50
+    assert topics.get('/ftrc/agent_1/state', 0) > 100
+
+
+def test_bad_scenario_is_refused_before_any_process_starts(tmp_path):
+    result = run_network(tmp_path / 'run', '--set', 'graph.k=3', timeout_s=60)
+    assert result.returncode == 2
+    assert 'unsound scenario' in result.stderr and 'Traceback' not in result.stderr
+    assert not (tmp_path / 'run' / 'processes.json').exists()
+
+
+def test_an_agent_runs_standalone_from_its_console_script(tmp_path):
+    """The colcon-installed console script, parameters on the command line, read by a probe."""
+    domain = fresh_domain()
+    env = ros_env(domain)
+    script = REPO / 'ros2_ws' / 'install' / 'ftrc_agent' / 'lib' / 'ftrc_agent' / 'ftrc_agent'
+    agent = subprocess.Popen([str(script), '--ros-args', '-r', '__node:=agent_4', '-p', 'agent_id:=4',
+                              '-p', 'initial_state:=12.5', '-p', "in_topics:=['/ftrc/agent_9/g']"],
+                             env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True)
+    try:
+        probe = subprocess.run([str(REPO / '.venv' / 'bin' / 'python'), '-c', PROBE], env=env,
+                               capture_output=True, text=True, timeout=60)
+        values = json.loads(probe.stdout.strip().splitlines()[-1])
+        assert values['state'] == 12.5
+        assert values['g'] == pytest.approx(0.1 * 12.5**3 + 1e-3 * 12.5**5 + 1e-4 * 12.5**7)
+        assert values['status']['ready'] is False and values['status']['missing'] == ['/ftrc/agent_9/g']
+    finally:
+        kill_group(agent)
+        agent.wait(timeout=10)
+
+
+PROBE = '''
+import json, time, rclpy
+from std_msgs.msg import Float64, String
+rclpy.init()
+node = rclpy.create_node('probe')
+got = {}
+node.create_subscription(Float64, '/ftrc/agent_4/state', lambda m: got.setdefault('state', m.data), 10)
+node.create_subscription(Float64, '/ftrc/agent_4/g', lambda m: got.setdefault('g', m.data), 10)
+node.create_subscription(String, '/ftrc/agent_4/status', lambda m: got.setdefault('status', json.loads(m.data)), 10)
+deadline = time.monotonic() + 45
+while time.monotonic() < deadline and len(got) < 3:
+    rclpy.spin_once(node, timeout_sec=0.1)
+print(json.dumps(got))
+'''
