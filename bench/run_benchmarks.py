@@ -69,11 +69,31 @@ def simulator_table(rows: list[dict[str, object]]) -> str:
     return '\n'.join(lines)
 
 
+def network_table(rows: list[dict[str, object]]) -> str:
+    lines = ['| agents | mode | processes | target [Hz] | rate min / median [Hz] | late ticks max / median | CPU [cores] | '
+             'RSS total [MiB] | RSS per agent process [MiB] | discovery [s] | consensus live / simulated [s] |',
+             '|---|---|---|---|---|---|---|---|---|---|---|']
+    for row in rows:
+        mode = 'process per node' if row['nodes_per_process'] == 1 else f"{row['nodes_per_process']} nodes per process"
+        if 'error' in row:
+            lines.append(f"| {row['n']} | {mode} | - | {row['rate_hz'] or '-'} | failed: {row['error']} | | | | | | |")
+            continue
+        t_c = row['t_consensus_s']
+        lines.append(
+            f"| {row['n']} | {mode} | {row['processes']} | {row['rate_hz']:g} | {row['rate_min_hz']:.1f} / {row['rate_median_hz']:.1f} | "
+            f"{row['late_max']:.1%} / {row['late_median']:.1%} | {row['cpu_cores']:.2f} | {row['rss_total_mib']:.0f} | "
+            f"{row['rss_per_agent_process_mib']:.0f} | {row['discovery_s']:.1f} | "
+            f"{'not reached' if t_c is None else f'{t_c:.2f}'} / {row['simulated_t_consensus_s']:.2f} |")
+    return '\n'.join(lines)
+
+
 BENCHMARKS: dict[str, tuple[Callable[[], list[dict[str, object]]], Callable[[list[dict[str, object]]], str], str]] = {
     'robustness': (lambda: run_json_lines('bench_robustness.py'), robustness_table,
                    '.venv/bin/python bench/bench_robustness.py'),
     'simulator': (lambda: run_json_lines('bench_simulator.py'), simulator_table,
                   '.venv/bin/python bench/bench_simulator.py'),
+    'network': (lambda: run_json_lines('bench_network.py'), network_table,
+                '.venv/bin/python bench/bench_network.py'),
 }
 
 

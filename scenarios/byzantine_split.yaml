@@ -8,7 +8,7 @@ graph: {type: circulant, k: 11}
 f: 2
 alpha: 10.0
 g: paper
-rate_hz: 100.0
+rate_hz: 50.0
 duration_s: 8.0
 seed: 2020
 initial_states: {uniform: [0.0, 50.0]}

@@ -1,4 +1,4 @@
-# The paper's simulation (Usevitch & Panagou, ACC 2020, Sec. V).
+# The paper's simulation (Usevitch & Panagou, ACC 2020, Sec. IV).
 version: 1
 name: paper
 description: >-
@@ -11,7 +11,7 @@ protocol: ftrc
 f: 2
 alpha: 10.0
 g: paper
-rate_hz: 100.0
+rate_hz: 50.0
 duration_s: 8.0
 seed: 2020
 initial_states: {uniform: [0.0, 50.0]}

@@ -25,7 +25,7 @@ graph:
 f: 1
 alpha: 10.0
 g: paper
-rate_hz: 100.0
+rate_hz: 50.0
 duration_s: 8.0
 seed: 1
 initial_states: [2.0, 5.0, 8.0, 4.0, 6.0, 42.0, 45.0, 48.0, 44.0, 46.0, 25.0]

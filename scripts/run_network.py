@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Run a scenario as a live ROS 2 network: one OS process per agent, adversary and the monitor.
 
-With no arguments it runs scenarios/paper.yaml (the paper's Sec. V).  It
+With no arguments it runs scenarios/paper.yaml (the paper's Sec. IV).  It
 validates the scenario with ftrc_core, starts every node, waits until each
 agent has heard from all its in-edges, announces a common start time on
 /ftrc/start, shows V while the experiment runs, and ends with a summary that
@@ -53,8 +53,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='output folder (must not exist; default out/<scenario name>/<UTC time>)')
     parser.add_argument('--domain-id', type=int, metavar='ID',
                         help='ROS_DOMAIN_ID for the run (default: $ROS_DOMAIN_ID, else a random free one in 1..100)')
-    parser.add_argument('--discovery', choices=['localhost', 'subnet'], default='localhost',
-                        help='ROS_AUTOMATIC_DISCOVERY_RANGE (default localhost: runs on one machine never mix)')
+    parser.add_argument('--discovery', choices=['localhost', 'rmw-localhost', 'subnet'], default='localhost',
+                        help='localhost (default): the Fast DDS profile config/fastdds_localhost.xml, loopback '
+                        'only, up to 200 processes; rmw-localhost: ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST '
+                        '(at most 32 processes); subnet: multicast on the LAN, for several machines')
     parser.add_argument('--nodes-per-process', type=int, default=1, metavar='N',
                         help='host N agent nodes per process on one executor (default 1: a process per node)')
     parser.add_argument('--only', metavar='PARTS',
@@ -129,10 +131,23 @@ def workspace_pythonpath() -> list[str]:
     return paths
 
 
+LOCALHOST_PROFILE = REPO / 'config' / 'fastdds_localhost.xml'
+DISCOVERY_KEYS = ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE', 'FASTRTPS_DEFAULT_PROFILES_FILE')
+
+
 def child_environment(domain: int, discovery: str, executor: str) -> dict[str, str]:
     env = dict(os.environ)
     env['ROS_DOMAIN_ID'] = str(domain)
-    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = discovery.upper()
+    env.pop('FASTRTPS_DEFAULT_PROFILES_FILE', None)
+    if discovery == 'localhost':
+        # rmw's own LOCALHOST range finds at most 32 participants per host and takes ~5 s for
+        # 16; this profile (loopback only, unicast to 200 ports) finds 40 in under a second.
+        env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'SYSTEM_DEFAULT'
+        env['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(LOCALHOST_PROFILE)
+    elif discovery == 'rmw-localhost':
+        env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    else:
+        env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'SUBNET'
     env['PYTHONPATH'] = os.pathsep.join([*workspace_pythonpath(), *filter(None, [env.get('PYTHONPATH')])])
     env['PYTHONUNBUFFERED'] = '1'
     env['FTRC_EXECUTOR'] = executor
@@ -294,7 +309,11 @@ def main(args: argparse.Namespace) -> int:
     domain = choose_domain(args.domain_id)
     out = prepare_output(args.out, scenario)
     env = child_environment(domain, args.discovery, args.executor)
-    os.environ.update({k: env[k] for k in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE')})
+    for key in DISCOVERY_KEYS:
+        if key in env:
+            os.environ[key] = env[key]
+        else:
+            os.environ.pop(key, None)
     sys.path[:0] = [p for p in workspace_pythonpath() if p not in sys.path]
     (out / 'scenario.yaml').write_text(scenario.to_yaml(), encoding='utf-8')
     bag_path = out / 'bag'
@@ -376,6 +395,9 @@ def main(args: argparse.Namespace) -> int:
         end_ns = start_ns + int(scenario.duration_s * 1e9)
 
         # Phase 3: the experiment.
+        while time.time_ns() < start_ns:
+            runner.spin(0.02)
+        usage_at_start, wall_at_start = group.usage(), time.monotonic()
         next_report = start_ns
         while time.time_ns() < end_ns + int(0.3e9):
             runner.spin(0.1)
@@ -385,6 +407,9 @@ def main(args: argparse.Namespace) -> int:
                 v = 'n/a' if runner.v is None else f'{runner.v:9.4f}'
                 say(f'  t = {(now - start_ns) / 1e9:6.2f} s   V = {v}', flush=True)
                 next_report += int(1e9)
+
+        usage_at_end, wall_at_end = group.usage(), time.monotonic()
+        resources = resource_figures(usage_at_start, usage_at_end, wall_at_end - wall_at_start)
 
         # Phase 4: collect the verdict and the agents' final figures.
         summary_file = out / 'monitor_summary.json'
@@ -398,7 +423,7 @@ def main(args: argparse.Namespace) -> int:
         watch_children()
         if leader:
             result = write_summary(out, scenario, runner.statuses, summary_file, died, domain, discovery_s,
-                                   len(children), args)
+                                   len(children), args, resources)
         else:
             result = 0
     except Interrupted:
@@ -427,9 +452,23 @@ def _label_order(label: str) -> tuple[int, int]:
     return ({'agent': 0, 'adversary': 1}.get(role, 2), int(number) if number.isdigit() else 0)
 
 
+def resource_figures(start: dict[str, tuple[float, float]], end: dict[str, tuple[float, float]],
+                     wall_s: float) -> dict[str, object]:
+    """CPU use during the experiment (in cores: 1.0 is one core busy) and resident memory per process."""
+    per_process = {label: (end[label][0] - start[label][0]) / wall_s for label in end if label in start}
+    rss = {label: end[label][1] for label in end}
+    return {
+        'cpu_cores_total': sum(per_process.values()),
+        'cpu_cores_by_process': per_process,
+        'rss_mib_by_process': rss,
+        'rss_mib_total': sum(rss.values()),
+        'measured_over_s': wall_s,
+    }
+
+
 def write_summary(out: Path, scenario: Scenario, statuses: dict[str, dict[str, object]], summary_file: Path,
                   died: list[dict[str, object]], domain: int, discovery_s: float, processes: int,
-                  args: argparse.Namespace) -> int:
+                  args: argparse.Namespace, resources: dict[str, object]) -> int:
     try:
         verdict = json.loads(summary_file.read_text(encoding='utf-8'))
     except (OSError, ValueError):
@@ -471,6 +510,7 @@ def write_summary(out: Path, scenario: Scenario, statuses: dict[str, dict[str, o
         'executor': args.executor,
         'died': died,
         'monitor_samples': verdict.get('samples'),
+        'resources': resources,
     }
     (out / 'summary.json').write_text(json.dumps(summary, indent=2), encoding='utf-8')
     rates = [r for r in summary['achieved_rate_hz'].values() if isinstance(r, (int, float))]  # type: ignore[union-attr]
@@ -492,6 +532,8 @@ def write_summary(out: Path, scenario: Scenario, statuses: dict[str, dict[str, o
     if rates:
         print(f'  agents              {len(rates)} reporting, rate {min(rates):.1f}-{max(rates):.1f} Hz '
               f'(target {scenario.rate_hz:g}), late ticks {max(lates):.2%} at most')
+    print(f"  resources           {resources['cpu_cores_total']:.2f} cores busy, "
+          f"{resources['rss_mib_total']:.0f} MiB resident in {processes} processes")
     if died:
         print(f"  died                {', '.join(str(d['label']) for d in died)}")
     print(f"  bag                 {summary['bag']}")

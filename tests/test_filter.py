@@ -1,4 +1,4 @@
-"""Algorithm 1 (steps 1-3) and eq. (2): hand-worked cases and properties."""
+"""Algorithm 1 (steps 1-3) and eq. (3): hand-worked cases and properties."""
 
 from __future__ import annotations
 

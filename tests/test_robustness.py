@@ -82,7 +82,7 @@ def test_known_values_from_the_literature():
     # K_n is ceil(n/2)-robust and no more (LeBlanc et al. 2013, Lemma 7).
     for n in range(2, 12):
         assert robustness(graphs.complete(n)).r == (n + 1) // 2
-    # The paper's graph (Sec. V): 11-circulant on 15 agents is 6-robust, so F = 2.
+    # The paper's graph (Sec. IV): 11-circulant on 15 agents is 6-robust, so F = 2.
     result = robustness(graphs.circulant(15, 11))
     assert (result.r, result.max_f) == (6, 2)
     check_witness(graphs.circulant(15, 11), 6, result.witness)

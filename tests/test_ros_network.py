@@ -11,8 +11,10 @@ import json
 import os
 import signal
 import subprocess
+import sys
 
 import pytest
+from ftrc_cli.shm import stale_fastdds_segments
 
 from ftrc_core.scenario import load_scenario
 from ftrc_core.simulator import simulate
@@ -81,13 +83,43 @@ def test_a_crashed_adversary_is_survived(tmp_path):
     assert summary['consensus_reached'] and summary['invariant_held']
 
 
-def test_nodes_per_process_mode(tmp_path):
-    result = run_network(tmp_path / 'run', '--nodes-per-process', '7', '--duration', '4')
+def test_nodes_per_process_mode_seen_by_a_plain_ros2_participant(tmp_path):
+    """Nodes-per-process mode; meanwhile a participant configured as `ros2 topic echo` would be
+    on the same machine (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, no profile) lists the topics
+    and receives V."""
+    seen: dict = {}
+
+    def echo_like_ros2(run: LiveRun) -> None:
+        assert wait_for(lambda: run.saw('t =   1.'), 90), ''.join(run.stdout + run.stderr)
+        domain = next(line for line in run.stdout if 'ROS_DOMAIN_ID=' in line).split('ROS_DOMAIN_ID=')[1]
+        env = ros_env(int(domain.split(',')[0]))
+        probe = subprocess.run([str(REPO / '.venv' / 'bin' / 'python'), '-c', ECHO_PROBE], env=env,
+                               capture_output=True, text=True, timeout=60)
+        seen.update(json.loads(probe.stdout.strip().splitlines()[-1]))
+
+    result = run_network(tmp_path / 'run', '--nodes-per-process', '7', '--duration', '6', during=echo_like_ros2)
     assert result.returncode == 0, result.stderr
     summary = result.summary
     assert summary['processes'] == 2 + 2 + 1  # 13 agents in 2 hosts, 2 adversaries, the monitor
     assert summary['consensus_reached'] and summary['invariant_held']
     assert len(summary['achieved_rate_hz']) == 13
+    assert len(seen['v']) >= 10 and all(v >= 0 for v in seen['v'])
+    expected = {f'/ftrc/agent_{i}/{kind}' for i in range(1, 16) for kind in ('g', 'state', 'status')}
+    assert expected | {'/ftrc/monitor/v', '/ftrc/start'} <= set(seen['topics'])
+
+
+ECHO_PROBE = '''
+import json, time, rclpy
+from std_msgs.msg import Float64
+rclpy.init()
+node = rclpy.create_node('echo_probe')
+values = []
+node.create_subscription(Float64, '/ftrc/monitor/v', lambda m: values.append(m.data), 10)
+deadline = time.monotonic() + 30
+while time.monotonic() < deadline and len(values) < 20:
+    rclpy.spin_once(node, timeout_sec=0.1)
+print(json.dumps({'v': values, 'topics': [name for name, _ in node.get_topic_names_and_types()]}))
+'''
 
 
 def test_ctrl_c_stops_every_child_and_leaves_a_readable_bag(tmp_path):
@@ -102,6 +134,38 @@ def test_ctrl_c_stops_every_child_and_leaves_a_readable_bag(tmp_path):
     topics = bag_topics(result.out / 'bag')  # metadata.yaml written: the monitor closed the bag
     assert topics.get('/ftrc/monitor/v', 0) > 50
     assert topics.get('/ftrc/agent_1/state', 0) > 100
+    assert stale_fastdds_segments() == []  # no shared-memory file without a living owner
+
+
+def test_two_runners_on_one_domain_form_one_network(tmp_path):
+    """Multi-host on one machine: --only splits the scenario; the runner with the monitor leads."""
+    domain = fresh_domain()
+    env = ros_env(domain)
+    script = str(REPO / 'scripts' / 'run_network.py')
+    common = ['--domain-id', str(domain), '--duration', '4']
+    follower = subprocess.Popen([sys.executable, script, *common, '--only', 'agents:1-8', '--out',
+                                 str(tmp_path / 'follower')], env=env, cwd=REPO, stdout=subprocess.PIPE,
+                                stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    leader = subprocess.Popen([sys.executable, script, *common, '--only', 'agents:9-15,monitor', '--out',
+                               str(tmp_path / 'leader')], env=env, cwd=REPO, stdout=subprocess.PIPE,
+                              stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    try:
+        leader_out, _ = leader.communicate(timeout=150)
+        follower_out, _ = follower.communicate(timeout=60)
+        assert leader.returncode == 0, leader_out
+        assert follower.returncode == 0, follower_out
+        summary = json.loads((tmp_path / 'leader' / 'summary.json').read_text())
+        assert summary['agents_reporting'] == 13 and summary['consensus_reached'], summary
+        assert len(child_pids(tmp_path / 'follower')) == 7 + 1  # agents 1, 3..8 and adversary 2
+        assert len(child_pids(tmp_path / 'leader')) == 6 + 1 + 1  # agents 9..15 but 13, adversary 13, monitor
+    finally:
+        for process in (leader, follower):
+            kill_group(process)
+        for pid in child_pids(tmp_path / 'leader') + child_pids(tmp_path / 'follower'):
+            try:
+                os.killpg(pid, signal.SIGKILL)
+            except (ProcessLookupError, PermissionError):
+                pass
 
 
 def test_bad_scenario_is_refused_before_any_process_starts(tmp_path):

@@ -28,7 +28,7 @@ class CliError(Exception):
 def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
     """The scenario options common to simulate.py and run_network.py."""
     parser.add_argument('scenario', nargs='?', default=str(DEFAULT_SCENARIO),
-                        help='scenario YAML file (default: scenarios/paper.yaml, the paper\'s Sec. V)')
+                        help='scenario YAML file (default: scenarios/paper.yaml, the paper\'s Sec. IV)')
     parser.add_argument('--set', dest='overrides', action='append', default=[], metavar='KEY=VALUE',
                         help='override a scenario key, dotted for sections (e.g. --set graph.k=7); repeatable')
     parser.add_argument('--duration', type=float, metavar='SECONDS', help='override duration_s [s]')

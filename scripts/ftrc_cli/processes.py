@@ -39,6 +39,19 @@ class Child:
         return '\n'.join(text.rstrip('\n').splitlines()[-lines:])
 
 
+def cpu_and_memory(pid: int) -> tuple[float, float] | None:
+    """``(cpu_seconds, rss_mib)`` of a live process from /proc, None if it is gone."""
+    try:
+        fields = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
+        status = Path(f'/proc/{pid}/status').read_text()
+    except OSError:
+        return None
+    ticks = os.sysconf('SC_CLK_TCK')
+    cpu = (int(fields[11]) + int(fields[12])) / ticks  # utime + stime
+    rss_kib = next((int(line.split()[1]) for line in status.splitlines() if line.startswith('VmRSS:')), 0)
+    return cpu, rss_kib / 1024.0
+
+
 class ProcessGroup:
     """All children of a run.  Use as a context manager: leaving it stops and reaps everyone."""
 
@@ -66,6 +79,16 @@ class ProcessGroup:
             if not child.alive() and not child.expected_exit and not child.reported:
                 child.reported = True
                 out.append(child)
+        return out
+
+    def usage(self) -> dict[str, tuple[float, float]]:
+        """CPU seconds and resident MiB of every live child, by label."""
+        out = {}
+        for child in self.children:
+            if child.pid is not None and child.alive():
+                sample = cpu_and_memory(child.pid)
+                if sample is not None:
+                    out[child.label] = sample
         return out
 
     def stop(self, *, grace_s: float = 6.0) -> list[Child]:

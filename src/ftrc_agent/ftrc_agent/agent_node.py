@@ -3,7 +3,7 @@
 Parameters in, core call, message out.  Callbacks only store the latest value
 of an in-edge and when it came; every tick of the control timer drops stale
 values, calls :func:`ftrc_core.protocol.control_input` (Algorithm 1 and
-eq. (2)), integrates ``x_i`` by forward Euler and publishes ``g(x_i)`` on
+eq. (3)), integrates ``x_i`` by forward Euler and publishes ``g(x_i)`` on
 ``/ftrc/agent_<i>/g`` and ``x_i`` on ``/ftrc/agent_<i>/state``.
 
 Before the common start time (``/ftrc/start``) the agent holds its initial
@@ -36,13 +36,15 @@ PARAMETERS = (
     ('agent_id', 1, 'this agent\'s id i (1-based, as in the paper)'),
     ('in_topics', [''], 'topic of each in-edge (Float64 g values); the agent does not know who is adversarial'),
     ('f', 2, 'F of the F-local model: how many extreme values Algorithm 1 may trim on each side'),
-    ('alpha', 10.0, 'gain alpha of eq. (2) [state units / s]'),
+    ('alpha', 10.0, 'gain alpha of eq. (3) [state units / s]'),
     ('g_coefficients', list(PAPER_COEFFICIENTS), 'g as polynomial coefficients c0, c1, ... (odd, non-negative)'),
-    ('protocol', 'ftrc', 'update law: ftrc (eq. 2), arcp (trimmed linear) or linear (no trimming)'),
+    ('protocol', 'ftrc', 'update law: ftrc (eq. 3), arcp (trimmed linear) or linear (no trimming)'),
     ('rate_hz', 100.0, 'control rate [Hz]'),
     ('duration_s', 10.0, 'integrate for this long after the start time, then hold [s]'),
     ('initial_state', 0.0, 'x_i(0)'),
     ('stale_after_s', 0.5, 'an in-edge not heard for this long counts as silent [s]'),
+    ('max_catch_up_steps', 1, 'most Euler steps taken in one tick after missed periods (1: a stalled agent '
+     'slows down instead of applying its stale input for the whole stall)'),
 )
 
 
@@ -62,6 +64,7 @@ class AgentNode(Node):
         self.dt_ns = int(round(1e9 * self.dt_s))
         self.total_steps = int(round(float(p['duration_s']) / self.dt_s))
         self.stale_ns = int(1e9 * float(p['stale_after_s']))
+        self.max_catch_up = max(1, int(p['max_catch_up_steps']))
         self.x = float(p['initial_state'])
         self.u = 0.0
 
@@ -112,8 +115,11 @@ class AgentNode(Node):
             step = min((now - self.anchor_ns + self.dt_ns // 2) // self.dt_ns, self.total_steps)
             steps = step - self.last_step
             if steps > 0:
-                # Forward Euler with the input held since the last update (zero-order hold).
-                self.x += self.u * self.dt_s * steps
+                # Forward Euler with the input computed at the last update.  Periods missed
+                # because the process was starved are counted, and integrated only up to
+                # max_catch_up_steps: applying a stale input for a whole stall would throw the
+                # agent alpha * stall in a direction chosen on old data.
+                self.x += self.u * self.dt_s * min(steps, self.max_catch_up)
                 self.missed_periods += steps - 1
                 self.last_step = step
             if step >= self.total_steps:

@@ -14,7 +14,7 @@ import numpy as np
 
 
 def extremes(states: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``M(t)``, ``m(t)`` and ``V(t) = M(t) - m(t)`` over the normal agents (eq. 6).
+    """``M(t)``, ``m(t)`` and ``V(t) = M(t) - m(t)`` over the normal agents (eq. 7).
 
     Samples where no state is known give NaN.
 
@@ -35,7 +35,7 @@ def extremes(states: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 def consensus_time(times: np.ndarray, v: np.ndarray, epsilon: float) -> float | None:
     """First time after which ``V <= epsilon`` holds to the end of the record.
 
-    This is condition (ii) of Definition 3 with the exact zero replaced by a
+    This is condition (ii) of Definition 6 with the exact zero replaced by a
     band ``epsilon`` that sampling and latency make unavoidable.  ``None``
     when the record ends with ``V > epsilon``.
 
@@ -66,7 +66,7 @@ def largest_invariance_violation(states: np.ndarray, low: float, high: float) ->
 
 @dataclass(frozen=True, slots=True)
 class Verdict:
-    """What a run shows about Definition 3 and Theorems 3-5.
+    """What a run shows about Definition 6 and Theorems 3-5.
 
     Attributes
     ----------
@@ -122,7 +122,7 @@ class Verdict:
 
 def verdict(times: np.ndarray, normal_states: np.ndarray, *, alpha: float, epsilon: float,
             tolerance: float, tolerance_s: float = 0.0) -> Verdict:
-    """Judge a trajectory of the normal agents against Definition 3.
+    """Judge a trajectory of the normal agents against Definition 6.
 
     Parameters
     ----------

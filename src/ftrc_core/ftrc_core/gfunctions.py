@@ -1,7 +1,7 @@
 """The functions g that agents apply to their state before sending it.
 
 The paper (Sec. II-A) requires ``g : R -> R`` strictly increasing with
-domain R; its simulation (Sec. V) uses
+domain R; its simulation (Sec. IV) uses
 ``g(x) = x^3/10 + x^5/1000 + x^7/10000``.  Here g is an odd polynomial with
 non-negative coefficients, at least one positive: every such polynomial is
 strictly increasing on R (each odd power is), and that is what a user g is

@@ -20,7 +20,7 @@ class Protocol(str, Enum):
     """Update laws that share the interface of :func:`control_input`."""
 
     FTRC = 'ftrc'
-    """Usevitch & Panagou's finite-time resilient consensus, eq. (2)."""
+    """Usevitch & Panagou's finite-time resilient consensus, eq. (3)."""
     ARCP = 'arcp'
     """LeBlanc et al.'s ARC-P: ``u_i = sum over kept j of (x_j - x_i)``."""
     LINEAR = 'linear'
@@ -110,7 +110,7 @@ def sign(value: float) -> float:
 
 
 def ftrc_input(own_value: float, kept_values: Sequence[float], alpha: float) -> float:
-    """The FTRC-P control law, eq. (2) of Usevitch & Panagou (ACC 2020).
+    """The FTRC-P control law, eq. (3) of Usevitch & Panagou (ACC 2020).
 
     .. math:: u_i = \\alpha\\, \\mathrm{sign}\\Big(\\sum_{j \\in J_i \\setminus R_i}
               \\big(g(x_j^i) - g(x_i)\\big)\\Big)
@@ -151,7 +151,7 @@ def control_input(
     """One agent's input ``u_i`` under ``protocol``.
 
     For FTRC, ``own_value`` and ``received`` are g values and the result is
-    eq. (2).  For ARC-P and linear consensus they are states (scenarios with
+    eq. (3).  For ARC-P and linear consensus they are states (scenarios with
     these protocols use the identity g) and the result is
     ``sum over kept j of (x_j - x_i)`` (no gain), with ARC-P trimming as in
     Algorithm 1 and linear consensus keeping every finite value; ``alpha``

@@ -175,7 +175,7 @@ def robustness(graph: Digraph) -> RobustnessResult:
 
     Examples
     --------
-    The paper's graph (Sec. V): the 11-circulant digraph on 15 agents.
+    The paper's graph (Sec. IV): the 11-circulant digraph on 15 agents.
 
     >>> from ftrc_core.graphs import circulant, complete
     >>> result = robustness(circulant(15, 11))

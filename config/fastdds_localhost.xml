@@ -1,0 +1,46 @@
+<?xml version="1.0" encoding="UTF-8" ?>
+<!--
+  Localhost-only discovery for more than 32 ROS 2 processes on one machine.
+
+  rmw_fastrtps with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST sends discovery
+  to a fixed range of participant ports on 127.0.0.1 and so finds at most 32
+  participants per host.  This profile does the same on a wider range: UDP
+  bound to the loopback interface, unicast discovery to 127.0.0.1 for up to
+  200 participants, plus shared memory for the data.  run_network.py applies
+  it (FASTRTPS_DEFAULT_PROFILES_FILE, ROS_AUTOMATIC_DISCOVERY_RANGE=SYSTEM_DEFAULT)
+  when a localhost run needs more than 30 participants.
+-->
+<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <transport_descriptors>
+    <transport_descriptor>
+      <transport_id>ftrc_udp_loopback</transport_id>
+      <type>UDPv4</type>
+      <interfaceWhiteList>
+        <address>127.0.0.1</address>
+      </interfaceWhiteList>
+      <maxInitialPeersRange>200</maxInitialPeersRange>
+    </transport_descriptor>
+    <transport_descriptor>
+      <transport_id>ftrc_shm</transport_id>
+      <type>SHM</type>
+    </transport_descriptor>
+  </transport_descriptors>
+  <participant profile_name="ftrc_localhost" is_default_profile="true">
+    <rtps>
+      <userTransports>
+        <transport_id>ftrc_shm</transport_id>
+        <transport_id>ftrc_udp_loopback</transport_id>
+      </userTransports>
+      <useBuiltinTransports>false</useBuiltinTransports>
+      <builtin>
+        <initialPeersList>
+          <locator>
+            <udpv4>
+              <address>127.0.0.1</address>
+            </udpv4>
+          </locator>
+        </initialPeersList>
+      </builtin>
+    </rtps>
+  </participant>
+</profiles>
