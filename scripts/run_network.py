@@ -34,7 +34,15 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import yaml
-from ftrc_cli.common import REPO, CliError, add_scenario_arguments, run, scenario_from_args
+from ftrc_cli.common import (
+    REPO,
+    CliError,
+    add_scenario_arguments,
+    run,
+    scenario_from_args,
+    use_workspace,
+    workspace_pythonpath,
+)
 from ftrc_cli.processes import Child, ProcessGroup
 from ftrc_cli.shm import clean_stale_fastdds_segments
 
@@ -43,7 +51,6 @@ from ftrc_core.network import NodePlan, plan_network
 from ftrc_core.scenario import Scenario
 from ftrc_core.simulator import simulate
 
-WORKSPACE_INSTALL = REPO / 'ros2_ws' / 'install'
 MIN_FREE_BYTES = 64 * 2**20
 
 
@@ -122,13 +129,6 @@ def choose_domain(requested: int | None) -> int:
     if os.environ.get('ROS_DOMAIN_ID', '').isdigit():
         return int(os.environ['ROS_DOMAIN_ID'])
     return random.SystemRandom().randint(1, 100)
-
-
-def workspace_pythonpath() -> list[str]:
-    paths = sorted(str(p) for p in WORKSPACE_INSTALL.glob('*/lib/python3*/site-packages'))
-    if not paths:
-        raise CliError(f'{WORKSPACE_INSTALL} has no built packages: run `make setup` first')
-    return paths
 
 
 LOCALHOST_PROFILE = REPO / 'config' / 'fastdds_localhost.xml'
@@ -314,7 +314,7 @@ def main(args: argparse.Namespace) -> int:
             os.environ[key] = env[key]
         else:
             os.environ.pop(key, None)
-    sys.path[:0] = [p for p in workspace_pythonpath() if p not in sys.path]
+    use_workspace()
     (out / 'scenario.yaml').write_text(scenario.to_yaml(), encoding='utf-8')
     bag_path = out / 'bag'
     plans = plan_network(scenario, stale_after_s=args.stale_after, bag_path=str(bag_path))
@@ -538,6 +538,17 @@ def write_summary(out: Path, scenario: Scenario, statuses: dict[str, dict[str, o
         print(f"  died                {', '.join(str(d['label']) for d in died)}")
     print(f"  bag                 {summary['bag']}")
     print(f"  summary             {out / 'summary.json'}")
+    if verdict and scenario.bag.get('record', True):
+        from ftrc_cli.bag_analysis import analyze, markdown_report, plot
+        from ftrc_cli.bags import BagReadError
+
+        try:
+            analysis = analyze(out / 'bag', run_simulator=False)
+            figure = plot(analysis, out / 'figure1.png') if analysis.times.size else None
+            markdown_report(analysis, figure, out / 'report.md')
+            print(f"  report              {out / 'report.md'}" + (f' (Figure 1: {figure})' if figure else ''))
+        except BagReadError as err:
+            print(f'error: the bag cannot be analysed: {err}', file=sys.stderr)
     return 0 if verdict else 1
 
 

@@ -25,6 +25,22 @@ class CliError(Exception):
     """An error in what the user asked for; printed as one line, exit code 2."""
 
 
+WORKSPACE_INSTALL = REPO / 'ros2_ws' / 'install'
+
+
+def workspace_pythonpath() -> list[str]:
+    """The site-packages folders of the colcon-built packages (what sourcing the workspace adds)."""
+    paths = sorted(str(p) for p in WORKSPACE_INSTALL.glob('*/lib/python3*/site-packages'))
+    if not paths:
+        raise CliError(f'{WORKSPACE_INSTALL} has no built packages: run `make setup` first')
+    return paths
+
+
+def use_workspace() -> None:
+    """Make the workspace's packages (ftrc_agent, ...) importable in this process."""
+    sys.path[:0] = [p for p in workspace_pythonpath() if p not in sys.path]
+
+
 def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
     """The scenario options common to simulate.py and run_network.py."""
     parser.add_argument('scenario', nargs='?', default=str(DEFAULT_SCENARIO),

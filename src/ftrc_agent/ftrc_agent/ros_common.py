@@ -43,6 +43,15 @@ RECORD_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200, reliability=
                         durability=DurabilityPolicy.VOLATILE)
 
 
+def publisher_qos(topic: str) -> QoSProfile:
+    """The QoS the project's own publisher of ``topic`` uses (for replays and tools)."""
+    if topic == '/ftrc/start':
+        return START_QOS
+    if topic.endswith('/status') or topic.startswith('/ftrc/monitor/'):
+        return STATUS_QOS
+    return VALUE_PUB_QOS
+
+
 def declare(node: Node, spec: Sequence[tuple[str, Any, str]]) -> dict[str, Any]:
     """Declare ROS parameters ``(name, default, description)`` and return their values."""
     values: dict[str, Any] = {}

@@ -32,6 +32,22 @@ def extremes(states: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return high, low, high - low
 
 
+def sample_and_hold(event_times: np.ndarray, event_values: np.ndarray, grid: np.ndarray) -> np.ndarray:
+    """The latest value at or before each grid time (NaN before the first event).
+
+    This is what an observer that keeps the latest message sees.
+
+    >>> sample_and_hold(np.array([1.0, 3.0]), np.array([10.0, 30.0]), np.array([0.0, 1.0, 2.5, 4.0])).tolist()
+    [nan, 10.0, 10.0, 30.0]
+    """
+    index = np.searchsorted(np.asarray(event_times), np.asarray(grid), side='right') - 1
+    values = np.asarray(event_values, dtype=np.float64)
+    out = np.full(len(grid), np.nan)
+    known = index >= 0
+    out[known] = values[index[known]]
+    return out
+
+
 def consensus_time(times: np.ndarray, v: np.ndarray, epsilon: float) -> float | None:
     """First time after which ``V <= epsilon`` holds to the end of the record.
 

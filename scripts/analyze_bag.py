@@ -1,0 +1,58 @@
+#!/usr/bin/env python3
+"""Analyse a recorded FTRC run against the paper's theorems, from the bag alone.
+
+Reads a rosbag2 bag (MCAP or sqlite3; a folder with metadata.yaml, or a single
+.mcap/.db3 file, or the folder of a killed recorder), takes the scenario from
+the bag's metadata, rebuilds every trajectory and checks condition (i), the
+decay of V against Theorem 4, the consensus time against V(0)/alpha and
+V(0)/(2 alpha), the final band, dropped non-finite values and rates, and sets
+the reference simulator's consensus time beside the measured one.
+
+exit codes: 0 analysed (whatever the verdict), 2 not a readable bag.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from ftrc_cli.bag_analysis import analyze, markdown_report, plot, text_report
+from ftrc_cli.bags import BagReadError
+from ftrc_cli.common import CliError, run
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument('bag', type=Path, help='bag folder, .mcap or .db3 file')
+    parser.add_argument('--json', action='store_true', help='print one JSON object')
+    parser.add_argument('--report', type=Path, metavar='FILE.md', help='write a Markdown report (embeds --plot)')
+    parser.add_argument('--plot', type=Path, metavar='FILE.png', help="draw the paper's Figure 1 with V(t)")
+    parser.add_argument('--no-simulator', action='store_true', help='do not run the reference simulator')
+
+
+def main(args: argparse.Namespace) -> int:
+    try:
+        result = analyze(args.bag, run_simulator=not args.no_simulator)
+    except BagReadError as err:
+        raise CliError(str(err)) from err
+    figure = None
+    if (args.plot or args.report) and result.times.size:
+        figure = plot(result, args.plot or args.report.with_suffix('.png'))
+        result.figures['plot'] = str(figure)
+    if args.report:
+        markdown_report(result, figure, args.report)
+        result.figures['report'] = str(args.report)
+    if args.json:
+        json.dump(result.figures, sys.stdout, indent=2, default=str)
+        sys.stdout.write('\n')
+    else:
+        print(text_report(result.figures))
+        for key in ('plot', 'report'):
+            if key in result.figures:
+                print(f'{key:<10} {result.figures[key]}')
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(run(add_arguments, main, description=__doc__))

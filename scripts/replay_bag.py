@@ -1,0 +1,119 @@
+#!/usr/bin/env python3
+"""Republish a recorded run onto the live topics with its original timing.
+
+Every message goes out as the serialized bytes that were recorded, on its
+topic and type, spaced as recorded (divided by --rate), so that `ros2 topic
+echo`, the monitor or any subscriber sees a past experiment as if it were
+live.  The start message /ftrc/start is shifted so that its stamp keeps the
+same offset to the replayed messages.
+
+examples:
+  replay_bag.py out/paper/latest/bag                 # once, real time
+  replay_bag.py out/paper/latest/bag --rate 2 --loop # twice as fast, forever
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import sys
+import time
+from pathlib import Path
+
+from ftrc_cli.common import CliError, run, use_workspace
+
+from ftrc_core import topics
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument('bag', type=Path, help='bag folder (or .mcap/.db3 file)')
+    parser.add_argument('--rate', type=float, default=1.0, help='speed factor (default 1.0: real time)')
+    parser.add_argument('--loop', action='store_true', help='start over at the end, until Ctrl-C')
+    parser.add_argument('--topics', nargs='*', metavar='TOPIC', help='replay only these topics')
+    parser.add_argument('--domain-id', type=int, help='ROS_DOMAIN_ID to publish on (default: the environment)')
+    parser.add_argument('--wait', type=float, default=1.0, metavar='SECONDS',
+                        help='wait this long for subscribers to match before the first message (default 1 s)')
+
+
+def load_messages(bag: Path, only: set[str] | None) -> list[tuple[str, str, int, bytes]]:
+    from ftrc_cli.bags import BagData, BagReadError, _files, _mcap_stream_messages, _rosbags_messages, _sqlite_messages
+
+    try:
+        target, storage, meta = _files(bag)
+    except BagReadError as err:
+        raise CliError(str(err)) from err
+    sink = BagData(path=bag, storage=storage, complete=meta is not None, scenario_yaml=None)
+    if meta is not None and target.is_dir():
+        source = _rosbags_messages(target)
+    elif storage == 'mcap':
+        source = _mcap_stream_messages(target if target.is_file() else next(target.glob('*.mcap')), sink)
+    else:
+        source = _sqlite_messages(target if target.is_file() else next(target.glob('*.db3')), sink)
+    messages = [m for m in source if only is None or m[0] in only]
+    messages.sort(key=lambda m: m[2])
+    return messages
+
+
+def main(args: argparse.Namespace) -> int:
+    if args.rate <= 0:
+        raise CliError(f'--rate {args.rate}: must be > 0')
+    if args.domain_id is not None:
+        os.environ['ROS_DOMAIN_ID'] = str(args.domain_id)
+    messages = load_messages(args.bag, set(args.topics) if args.topics else None)
+    if not messages:
+        raise CliError(f'{args.bag}: no message to replay' + (f' on {args.topics}' if args.topics else ''))
+    import importlib
+
+    import rclpy
+    from rclpy.serialization import deserialize_message, serialize_message
+
+    use_workspace()
+    from ftrc_agent.ros_common import publisher_qos
+
+    rclpy.init(args=['replay_bag'], signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+    node = rclpy.create_node('replay_bag', namespace=topics.NAMESPACE)
+    publishers = {}
+    classes = {}
+    for topic, msgtype, _, _ in messages:
+        if topic not in publishers:
+            package, _, name = msgtype.split('/')
+            classes[topic] = getattr(importlib.import_module(f'{package}.msg'), name)
+            publishers[topic] = node.create_publisher(classes[topic], topic, publisher_qos(topic))
+    stop = []
+    signal.signal(signal.SIGINT, lambda *_: stop.append(1))
+    signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
+    end = time.monotonic() + args.wait
+    while time.monotonic() < end and not stop:
+        rclpy.spin_once(node, timeout_sec=0.05)
+    first_ns = messages[0][2]
+    sent = 0
+    try:
+        while not stop:
+            wall0 = time.monotonic_ns()
+            shift_ns = time.time_ns() - first_ns
+            for topic, _, stamp, raw in messages:
+                if stop:
+                    break
+                due = wall0 + int((stamp - first_ns) / args.rate)
+                while (delay := due - time.monotonic_ns()) > 0 and not stop:
+                    time.sleep(min(delay / 1e9, 0.05))
+                if topic == topics.START_TOPIC:
+                    header = deserialize_message(raw, classes[topic])
+                    start = header.stamp.sec * 1_000_000_000 + header.stamp.nanosec
+                    start = first_ns + int((start - first_ns) / args.rate) + shift_ns
+                    header.stamp.sec, header.stamp.nanosec = divmod(start, 1_000_000_000)
+                    raw = serialize_message(header)
+                publishers[topic].publish(raw)
+                sent += 1
+            if not args.loop:
+                break
+    finally:
+        print(f'replayed {sent} messages on {len(publishers)} topics from {args.bag}', file=sys.stderr)
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 130 if stop else 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(run(add_arguments, main, description=__doc__))
