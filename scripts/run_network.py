@@ -47,11 +47,10 @@ from ftrc_cli.processes import Child, ProcessGroup
 from ftrc_cli.shm import clean_stale_fastdds_segments
 
 from ftrc_core import topics
-from ftrc_core.network import NodePlan, plan_network
+from ftrc_core.network import RUNNER_NODE, NodePlan, plan_network
 from ftrc_core.scenario import Scenario
 from ftrc_core.simulator import simulate
 
-MIN_FREE_BYTES = 64 * 2**20
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -75,6 +74,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--storage', choices=['mcap', 'sqlite3'], help="override the scenario's bag storage")
     parser.add_argument('--stale-after', type=float, default=0.5, metavar='SECONDS',
                         help='an in-edge silent this long is dropped by the agent (default 0.5 s)')
+    parser.add_argument('--min-free-mib', type=float, default=64.0, metavar='MIB',
+                        help='refuse to start with less free space than this in the output folder (default 64)')
     parser.add_argument('--quiet', action='store_true', help='no progress lines, only the summary')
 
 
@@ -155,7 +156,7 @@ def child_environment(domain: int, discovery: str, executor: str) -> dict[str, s
     return env
 
 
-def prepare_output(out: Path | None, scenario: Scenario) -> Path:
+def prepare_output(out: Path | None, scenario: Scenario, min_free_bytes: float) -> Path:
     if out is None:
         stamp = datetime.datetime.now(datetime.UTC).strftime('%Y%m%dT%H%M%SZ')
         out = REPO / 'out' / scenario.name / stamp
@@ -169,9 +170,9 @@ def prepare_output(out: Path | None, scenario: Scenario) -> Path:
     except OSError as err:
         raise CliError(f'--out {out}: not writable ({err.strerror})') from err
     free = shutil.disk_usage(out).free
-    if free < MIN_FREE_BYTES:
-        raise CliError(f'--out {out}: only {free / 2**20:.0f} MiB free; a run needs at least '
-                       f'{MIN_FREE_BYTES / 2**20:.0f} MiB')
+    if free < min_free_bytes:
+        raise CliError(f'--out {out}: only {free / 2**20:.0f} MiB free on its disk; a run needs at least '
+                       f'{min_free_bytes / 2**20:.0f} MiB (--min-free-mib)')
     latest = out.parent / 'latest'
     if out.parent != out and (latest.is_symlink() or not latest.exists()):
         try:
@@ -241,7 +242,7 @@ class Runner:
 
         self.rclpy = rclpy
         rclpy.init(args=['run_network'], signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
-        self.node = Node('run_network', namespace=topics.NAMESPACE)
+        self.node = Node(RUNNER_NODE, namespace=topics.NAMESPACE)
         self.header_class = Header
         self.run_id = run_id
         self.statuses: dict[str, dict[str, object]] = {}
@@ -307,7 +308,7 @@ def main(args: argparse.Namespace) -> int:
     chosen = parse_only(args.only, scenario)
     leader = 'monitor' in chosen
     domain = choose_domain(args.domain_id)
-    out = prepare_output(args.out, scenario)
+    out = prepare_output(args.out, scenario, args.min_free_mib * 2**20)
     env = child_environment(domain, args.discovery, args.executor)
     for key in DISCOVERY_KEYS:
         if key in env:
@@ -510,6 +511,8 @@ def write_summary(out: Path, scenario: Scenario, statuses: dict[str, dict[str, o
         'executor': args.executor,
         'died': died,
         'monitor_samples': verdict.get('samples'),
+        'intruders': verdict.get('intruders', []),
+        'silent_at_end': verdict.get('silent_at_end', []),
         'resources': resources,
     }
     (out / 'summary.json').write_text(json.dumps(summary, indent=2), encoding='utf-8')
@@ -536,6 +539,11 @@ def write_summary(out: Path, scenario: Scenario, statuses: dict[str, dict[str, o
           f"{resources['rss_mib_total']:.0f} MiB resident in {processes} processes")
     if died:
         print(f"  died                {', '.join(str(d['label']) for d in died)}")
+    if summary['silent_at_end']:
+        print(f"  silent at the end   agents {summary['silent_at_end']} (no state for {args.stale_after:g} s)")
+    for intruder in summary['intruders']:  # type: ignore[union-attr]
+        print(f"  INTRUDER            {intruder['node']} published on {intruder['topic']} "
+              f"(first seen at t = {intruder['first_seen_s']})")
     print(f"  bag                 {summary['bag']}")
     print(f"  summary             {out / 'summary.json'}")
     if verdict and scenario.bag.get('record', True):

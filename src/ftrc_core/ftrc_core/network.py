@@ -14,6 +14,9 @@ from dataclasses import dataclass, field
 from . import topics
 from .scenario import Scenario
 
+#: Node name of the runner, the only expected publisher of ``/ftrc/start``.
+RUNNER_NODE = 'run_network'
+
 
 @dataclass(frozen=True, slots=True)
 class NodePlan:
@@ -153,6 +156,13 @@ def plan_network(scenario: Scenario, *, stale_after_s: float = 0.5, monitor_rate
     }
     monitor_topics = (topics.MONITOR_V_TOPIC, topics.MONITOR_MAX_TOPIC, topics.MONITOR_MIN_TOPIC,
                       topics.MONITOR_STATUS_TOPIC)
+    expected: dict[str, list[str]] = {topics.START_TOPIC: [RUNNER_NODE]}
+    for plan in plans:
+        for topic in plan.publishes:
+            expected.setdefault(topic, []).append(plan.name)
+    for topic in monitor_topics:
+        expected[topic] = ['monitor']
+    monitor_params['expected_publishers_json'] = json.dumps(expected, sort_keys=True)
     plans.append(NodePlan(role='monitor', agent=0, name='monitor', parameters=monitor_params,
                           publishes=monitor_topics, subscribes=tuple(record)))
     return plans

@@ -50,6 +50,7 @@ PARAMETERS = (
     ('summary_path', '', "where to write the verdict as JSON at the end ('' for none)"),
     ('stale_after_s', 0.5, 'an agent whose state is not heard for this long is reported silent [s]'),
     ('flush_period_s', 0.5, 'the bag is pushed to disk this often [s]'),
+    ('expected_publishers_json', '{}', 'JSON map topic -> node names allowed to publish on it (intruder check)'),
 )
 
 
@@ -85,6 +86,9 @@ class MonitorNode(Node):
         self.stale_ns = int(1e9 * float(p['stale_after_s']))
         self.summary_path = str(p['summary_path'])
         self.record_topics = [t for t in p['record_topics'] if t]
+        self.expected_publishers: dict[str, list[str]] = json.loads(p['expected_publishers_json'])
+        self.intruders: dict[tuple[str, str], float | None] = {}
+        self.nameless_since: dict[tuple[str, bytes], int] = {}
 
         self.recorder: BagRecorder | None = None
         self.pending: list[tuple[str, int, bytes]] = []
@@ -149,7 +153,11 @@ class MonitorNode(Node):
         if now - self.start_ns > self.duration_ns:
             self._finish()
             return
-        known = [decode_float64(raw) for raw in self.latest_state if raw is not None]
+        # Liveness from data, not from the ROS graph (which keeps a dead node for ~20 s): V is
+        # taken over the normal agents heard within stale_after_s.
+        live = (now - self.heard_ns) <= self.stale_ns
+        known = [decode_float64(raw) for raw, fresh in zip(self.latest_state, live, strict=True)
+                 if raw is not None and fresh]
         if not known:
             return
         high, low = max(known), min(known)
@@ -179,6 +187,8 @@ class MonitorNode(Node):
                                            tolerance_s=self.control_dt_s)
             self.verdict = {**judged.as_dict(), 'samples': len(self.times),
                             'm0_scenario': self.m0, 'M0_scenario': self.M0}
+            self.verdict['silent_at_end'] = self._silent(time.time_ns())
+            self.verdict['intruders'] = self._intruder_list()
         else:
             self.verdict = {'samples': 0, 'error': 'no state of any normal agent was received'}
         self._publish_status()
@@ -199,17 +209,55 @@ class MonitorNode(Node):
             self.recorder.write(topic, stamp, data)
         self.recorder.flush()
 
+    def _silent(self, now: int) -> list[int]:
+        return [agent for agent, column in self.column.items()
+                if self.heard_ns[column] == 0 or now - self.heard_ns[column] > self.stale_ns]
+
+    def _check_intruders(self) -> None:
+        """Publishers on /ftrc topics that the scenario does not have (from the ROS graph).
+
+        A publisher whose node is named but not the scenario's node for that topic is an
+        intruder at once.  Right after discovery the graph may not know an endpoint's node
+        name yet; an endpoint that stays nameless for 5 s (a raw DDS writer, no ROS node)
+        is an intruder too.
+        """
+        now = time.time_ns()
+        t = (now - self.start_ns) / 1e9 if self.start_ns is not None else None
+        names = {name for name, _ in self.get_topic_names_and_types() if name.startswith(topics.NAMESPACE + '/')}
+        for topic in sorted(names | set(self.expected_publishers)):
+            allowed = self.expected_publishers.get(topic, [])
+            for info in self.get_publishers_info_by_topic(topic):
+                if info.node_name.startswith('_NODE_NAME_UNKNOWN_'):
+                    gid = (topic, bytes(info.endpoint_gid))
+                    first = self.nameless_since.setdefault(gid, now)
+                    if now - first < 5_000_000_000:
+                        continue
+                    node = '<DDS writer without a ROS node>'
+                else:
+                    node = f'{info.node_namespace.rstrip("/")}/{info.node_name}'
+                    if info.node_name in allowed and info.node_namespace == topics.NAMESPACE:
+                        continue
+                if (topic, node) not in self.intruders:
+                    self.intruders[(topic, node)] = t
+                    self.get_logger().warning(f'intruder: {node} publishes on {topic}, which the scenario '
+                                              f'gives to {allowed or "nobody"}')
+
+    def _intruder_list(self) -> list[dict[str, object]]:
+        return [{'topic': topic, 'node': node, 'first_seen_s': seen}
+                for (topic, node), seen in sorted(self.intruders.items())]
+
     def _publish_status(self) -> None:
         now = time.time_ns()
-        silent = [agent for agent, column in self.column.items()
-                  if self.heard_ns[column] == 0 or now - self.heard_ns[column] > self.stale_ns]
+        if not self.finished:
+            self._check_intruders()
+        silent = self._silent(now)
         missing_topics = sorted(set(self.record_topics) - self.heard_topics - {topics.START_TOPIC})
         payload = status_json(
             role='monitor', run=self.run_id, ready=not missing_topics, missing=missing_topics[:20],
             missing_count=len(missing_topics), silent=silent, finished=self.finished,
             v=(self.highs[-1] - self.lows[-1]) if self.highs else None,
             t=self.times[-1] if self.times else None, consensus_since=self.consensus_since,
-            largest_violation=self.largest_violation,
+            largest_violation=self.largest_violation, intruders=self._intruder_list(),
             recorded=self.recorder.messages if self.recorder else 0, verdict=self.verdict,
         )
         msg = String(data=payload)

@@ -1,0 +1,137 @@
+"""Issue 5 (in part): process faults, intruders, isolation and nothing lost, with real processes.
+
+Each test prints the figures it measured and asserts bounds that hold on a
+loaded 2-core machine.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+from ftrc_cli.bag_analysis import analyze
+
+from .ros_helpers import REPO, LiveRun, child_pids, fresh_domain, kill_group, ros_env, run_network, wait_for
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+
+def pid_of(run: LiveRun, label: str) -> int:
+    return next(e['pid'] for e in json.loads((run.out / 'processes.json').read_text()) if e['label'] == label)
+
+
+def test_a_killed_and_a_frozen_agent_do_not_stop_the_others(tmp_path):
+    events: dict[str, float] = {}
+
+    def faults(run: LiveRun) -> None:
+        assert wait_for(lambda: run.saw('t =   0.'), 90), ''.join(run.stdout + run.stderr)
+        frozen, killed = pid_of(run, 'agent 9'), pid_of(run, 'agent 7')
+        os.killpg(killed, signal.SIGKILL)
+        os.killpg(frozen, signal.SIGSTOP)
+        events['stopped'] = time.monotonic()
+        time.sleep(2.0)
+        os.killpg(frozen, signal.SIGCONT)
+        events['resumed'] = time.monotonic()
+
+    result = run_network(tmp_path / 'run', '--duration', '9', during=faults)
+    assert result.returncode == 0, result.stderr
+    summary = result.summary
+    print(json.dumps({k: summary[k] for k in ('t_consensus_s', 'v_final', 'silent_at_end', 'died')}))
+    assert [d['label'] for d in summary['died']] == ['agent 7']
+    assert summary['silent_at_end'] == [7]  # judged from data: the dead agent's state stopped
+    assert summary['consensus_reached'] and summary['invariant_held']
+    assert summary['late_tick_fraction']['9'] > 0.15  # it missed ~2 s of 9 s while frozen
+
+
+def test_an_intruder_on_an_agent_topic_is_detected_and_recorded(tmp_path):
+    def intrude(run: LiveRun) -> None:
+        assert wait_for(lambda: run.saw('t =   1.'), 90), ''.join(run.stdout + run.stderr)
+        line = next(line for line in run.stdout if 'ROS_DOMAIN_ID=' in line)
+        env = ros_env(int(line.split('ROS_DOMAIN_ID=')[1].split(',')[0]))
+        subprocess.run([sys.executable, '-c', INTRUDER], env=env, timeout=60, check=True)
+
+    result = run_network(tmp_path / 'run', '--duration', '8', during=intrude)
+    assert result.returncode == 0, result.stderr
+    intruders = result.summary['intruders']
+    print(json.dumps(intruders))
+    assert {'topic': '/ftrc/agent_3/g', 'node': '/evil_twin'} in [
+        {k: i[k] for k in ('topic', 'node')} for i in intruders]
+    assert 'INTRUDER' in result.stdout
+    statuses = analyze(tmp_path / 'run' / 'bag', run_simulator=False).bag.statuses['/ftrc/monitor/status']
+    assert any(s.get('intruders') for _, s in statuses)  # the bag says so too
+
+
+INTRUDER = '''
+import time, rclpy
+from std_msgs.msg import Float64
+rclpy.init()
+node = rclpy.create_node('evil_twin')
+pub = node.create_publisher(Float64, '/ftrc/agent_3/g', 10)
+end = time.monotonic() + 5
+while time.monotonic() < end:
+    pub.publish(Float64(data=1e6))
+    rclpy.spin_once(node, timeout_sec=0.02)
+'''
+
+
+def test_two_networks_at_once_never_see_each_other(tmp_path):
+    first, second = fresh_domain(), fresh_domain()
+    runs = []
+    for name, domain in (('a', first), ('b', second)):
+        command = [sys.executable, str(REPO / 'scripts' / 'run_network.py'), '--duration', '4', '--domain-id',
+                   str(domain), '--nodes-per-process', '7', '--out', str(tmp_path / name)]
+        runs.append(subprocess.Popen(command, env=ros_env(domain), cwd=REPO, stdout=subprocess.PIPE,
+                                     stderr=subprocess.STDOUT, text=True, start_new_session=True))
+    try:
+        outputs = [run.communicate(timeout=150)[0] for run in runs]
+        for run, output in zip(runs, outputs, strict=True):
+            assert run.returncode == 0, output
+        for name in ('a', 'b'):
+            summary = json.loads((tmp_path / name / 'summary.json').read_text())
+            assert summary['agents_reporting'] == 13 and summary['intruders'] == [], summary['intruders']
+            assert summary['consensus_reached']
+    finally:
+        for run in runs:
+            kill_group(run)
+        for name in ('a', 'b'):
+            for pid in child_pids(tmp_path / name):
+                try:
+                    os.killpg(pid, signal.SIGKILL)
+                except (ProcessLookupError, PermissionError):
+                    pass
+
+
+def test_a_killed_monitor_leaves_a_bag_readable_up_to_the_last_flush(tmp_path):
+    killed_at: dict[str, int] = {}
+
+    def kill_monitor(run: LiveRun) -> None:
+        assert wait_for(lambda: run.saw('t =   2.'), 90), ''.join(run.stdout + run.stderr)
+        os.killpg(pid_of(run, 'monitor'), signal.SIGKILL)
+        killed_at['ns'] = time.time_ns()
+
+    result = run_network(tmp_path / 'run', '--duration', '5', during=kill_monitor)
+    assert result.returncode == 1  # no verdict: the monitor is gone
+    assert 'monitor' in result.stderr and 'exited' in result.stderr
+    bag = analyze(tmp_path / 'run' / 'bag', run_simulator=False).bag
+    assert not bag.complete and bag.start_ns is not None
+    last = max(max(series.times_ns) for series in bag.floats.values())
+    lost_s = (killed_at['ns'] - last) / 1e9
+    print(f'messages read {bag.message_count}, last one {lost_s:.3f} s before the SIGKILL')
+    assert lost_s <= 1.0  # flushed every 0.5 s
+
+
+@pytest.mark.parametrize(('argument', 'words'), [
+    (['--out', '/proc/ftrc-out'], 'not writable'),
+    (['--min-free-mib', '1e12'], 'free on its disk'),
+])
+def test_an_unusable_output_folder_fails_up_front(tmp_path, argument, words):
+    args = argument if argument[0] == '--out' else [*argument, '--out', str(tmp_path / 'run')]
+    out = subprocess.run([sys.executable, str(REPO / 'scripts' / 'run_network.py'), *args], capture_output=True,
+                         text=True, timeout=60, cwd=REPO)
+    assert out.returncode == 2 and words in out.stderr and 'Traceback' not in out.stderr
+    assert not (tmp_path / 'run' / 'processes.json').exists()
