@@ -496,6 +496,7 @@ def write_summary(out: Path, scenario: Scenario, statuses: dict[str, dict[str, o
         'achieved_rate_hz': {str(i): by_id[i].get('achieved_rate_hz') for i in sorted(by_id)},
         'late_tick_fraction': {str(i): by_id[i].get('late_tick_fraction') for i in sorted(by_id)},
         'dropped_non_finite': {str(i): by_id[i].get('dropped_non_finite') for i in sorted(by_id)},
+        'stale_values': {str(i): by_id[i].get('stale_values') for i in sorted(by_id)},
         'agents_reporting': len(by_id),
         'bag': verdict.get('bag', str(out / 'bag')),
         'simulated': {'t_consensus_s': simulated.t_consensus_s, 'v_final': simulated.v_final,

@@ -135,3 +135,50 @@ def test_an_unusable_output_folder_fails_up_front(tmp_path, argument, words):
                          text=True, timeout=60, cwd=REPO)
     assert out.returncode == 2 and words in out.stderr and 'Traceback' not in out.stderr
     assert not (tmp_path / 'run' / 'processes.json').exists()
+
+
+def test_a_20_khz_flood_on_an_in_edge_does_not_starve_the_control_loop(tmp_path):
+    flood: dict = {}
+
+    def flood_agent_2s_topic(run: LiveRun) -> None:
+        assert wait_for(lambda: run.saw('t =   0.'), 90), ''.join(run.stdout + run.stderr)
+        line = next(line for line in run.stdout if 'ROS_DOMAIN_ID=' in line)
+        env = ros_env(int(line.split('ROS_DOMAIN_ID=')[1].split(',')[0]))
+        done = subprocess.run([sys.executable, '-c', FLOODER], env=env, timeout=60, capture_output=True, text=True)
+        flood.update(json.loads(done.stdout.strip().splitlines()[-1]))
+
+    result = run_network(tmp_path / 'run', '--duration', '8', during=flood_agent_2s_topic)
+    assert result.returncode == 0, result.stderr
+    summary = result.summary
+    hearing_2 = [str(i) for i in range(3, 14) if i != 13]  # agents whose in-edges include agent 2
+    figures = {'flood_hz': round(flood['rate_hz']), 'flood_s': flood['seconds'],
+               'rate_min_hz': min(summary['achieved_rate_hz'][a] for a in hearing_2),
+               'late_max': max(summary['late_tick_fraction'][a] for a in hearing_2),
+               'stale_max': max(summary['stale_values'][a] for a in hearing_2)}
+    print(json.dumps(figures))
+    assert flood['rate_hz'] >= 5000  # as fast as one Python publisher gets here (aimed at 20 kHz)
+    # The flooder itself keeps one of the two cores busy; the agents read the latest value at the
+    # tick (read_mode tick), so the flood costs them no Python per message.
+    assert figures['rate_min_hz'] >= 0.85 * summary['rate_hz']
+    assert figures['late_max'] <= 0.15
+    assert figures['stale_max'] == 0  # every other in-edge kept arriving
+    assert summary['consensus_reached'] and summary['invariant_held']
+
+
+FLOODER = '''
+import json, time, rclpy
+from std_msgs.msg import Float64
+rclpy.init()
+node = rclpy.create_node('flooder')
+pub = node.create_publisher(Float64, '/ftrc/agent_2/g', 10)
+msg = Float64(data=123.0)
+sent, start = 0, time.monotonic()
+period = 1.0 / 20000.0
+while time.monotonic() - start < 4.0:
+    due = start + sent * period
+    if time.monotonic() >= due:
+        pub.publish(msg)
+        sent += 1
+seconds = time.monotonic() - start
+print(json.dumps({'sent': sent, 'seconds': seconds, 'rate_hz': sent / seconds}))
+'''

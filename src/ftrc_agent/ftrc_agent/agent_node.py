@@ -23,6 +23,7 @@ import sys
 import time
 from functools import partial
 
+import rclpy
 from rclpy.node import Node
 from std_msgs.msg import Float64, Header, String
 
@@ -43,6 +44,8 @@ PARAMETERS = (
     ('duration_s', 10.0, 'integrate for this long after the start time, then hold [s]'),
     ('initial_state', 0.0, 'x_i(0)'),
     ('stale_after_s', 0.5, 'an in-edge not heard for this long counts as silent [s]'),
+    ('read_mode', 'tick', 'tick: take the latest value of each in-edge at the control tick (no Python per '
+     'message, a flood cannot starve the loop); callback: a callback per message'),
     ('max_catch_up_steps', 1, 'most Euler steps taken in one tick after missed periods (1: a stalled agent '
      'slows down instead of applying its stale input for the whole stall)'),
 )
@@ -83,8 +86,16 @@ class AgentNode(Node):
         self.g_pub = self.create_publisher(Float64, topics.g_topic(self.agent_id), VALUE_PUB_QOS)
         self.state_pub = self.create_publisher(Float64, topics.state_topic(self.agent_id), VALUE_PUB_QOS)
         self.status_pub = self.create_publisher(String, topics.status_topic(self.agent_id), STATUS_QOS)
+        self.read_mode = str(p['read_mode'])
+        if self.read_mode not in ('tick', 'callback'):
+            raise ValueError(f"agent {self.agent_id}: read_mode must be 'tick' or 'callback', got {self.read_mode!r}")
+        # In tick mode the in-edge subscriptions live on an inbox node that no executor spins:
+        # DDS keeps the latest sample of each (KEEP_LAST 1) and the tick takes it, so the
+        # messages in between cost no Python at all.
+        self.inbox = (rclpy.create_node(f'{node_name}_inbox', namespace=namespace, context=self.context)
+                      if self.read_mode == 'tick' else self)
         self.subscriptions_by_slot = [
-            self.create_subscription(Float64, topic, partial(self._on_value, slot), VALUE_SUB_QOS)
+            self.inbox.create_subscription(Float64, topic, partial(self._on_value, slot), VALUE_SUB_QOS)
             for slot, topic in enumerate(self.in_topics)
         ]
         self.start_sub = self.create_subscription(Header, topics.START_TOPIC, self._on_start, START_QOS)
@@ -105,7 +116,23 @@ class AgentNode(Node):
             self.run_id = msg.frame_id
             self.get_logger().info(f'start time {start} ns ({(start - time.time_ns()) / 1e9:+.3f} s from now)')
 
+    def _take_latest(self) -> None:
+        """Tick mode: the newest sample of each in-edge, straight from the middleware."""
+        for slot, subscription in enumerate(self.subscriptions_by_slot):
+            with subscription.handle:
+                taken = subscription.handle.take_message(subscription.msg_type, subscription.raw)
+            if taken is not None:
+                self.latest[slot] = taken[0].data
+                self.heard_ns[slot] = taken[1].get('received_timestamp') or time.time_ns()
+
+    def close(self) -> None:
+        """Destroy the inbox node (tick mode)."""
+        if self.inbox is not self:
+            self.inbox.destroy_node()
+
     def _on_tick(self) -> None:
+        if self.inbox is not self:
+            self._take_latest()
         now = time.time_ns()
         if self.start_ns is not None and now >= self.start_ns and not self.finished:
             if self.anchor_ns is None:
