@@ -157,8 +157,8 @@ def test_a_20_khz_flood_on_an_in_edge_does_not_starve_the_control_loop(tmp_path)
                'stale_max': max(summary['stale_values'][a] for a in hearing_2)}
     print(json.dumps(figures))
     assert flood['rate_hz'] >= 5000  # as fast as one Python publisher gets here (aimed at 20 kHz)
-    # The flooder itself keeps one of the two cores busy; the agents read the latest value at the
-    # tick (read_mode tick), so the flood costs them no Python per message.
+    # The flooder (niced) still keeps a core busy; the agents read the latest value at the tick
+    # (read_mode tick), so the flood costs them no Python per message.
     assert figures['rate_min_hz'] >= 0.85 * summary['rate_hz']
     assert figures['late_max'] <= 0.15
     assert figures['stale_max'] == 0  # every other in-edge kept arriving
@@ -166,7 +166,8 @@ def test_a_20_khz_flood_on_an_in_edge_does_not_starve_the_control_loop(tmp_path)
 
 
 FLOODER = '''
-import json, time, rclpy
+import json, os, time, rclpy
+os.nice(19)  # a flood from elsewhere costs this machine's CPU nothing; here it must not win the cores
 from std_msgs.msg import Float64
 rclpy.init()
 node = rclpy.create_node('flooder')
