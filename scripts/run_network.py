@@ -63,6 +63,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='localhost (default): the Fast DDS profile config/fastdds_localhost.xml, loopback '
                         'only, up to 200 processes; rmw-localhost: ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST '
                         '(at most 32 processes); subnet: multicast on the LAN, for several machines')
+    parser.add_argument('--transport', choices=['default', 'udp'], default='default',
+                        help='udp: UDP only, no shared memory (config/fastdds_udp.xml), for processes that must '
+                        'talk over a (virtual) network; needs --discovery subnet or rmw-localhost')
     parser.add_argument('--nodes-per-process', type=int, default=1, metavar='N',
                         help='host N agent nodes per process on one executor (default 1: a process per node)')
     parser.add_argument('--only', metavar='PARTS',
@@ -136,7 +139,10 @@ LOCALHOST_PROFILE = REPO / 'config' / 'fastdds_localhost.xml'
 DISCOVERY_KEYS = ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE', 'FASTRTPS_DEFAULT_PROFILES_FILE')
 
 
-def child_environment(domain: int, discovery: str, executor: str) -> dict[str, str]:
+UDP_PROFILE = REPO / 'config' / 'fastdds_udp.xml'
+
+
+def child_environment(domain: int, discovery: str, executor: str, transport: str = 'default') -> dict[str, str]:
     env = dict(os.environ)
     env['ROS_DOMAIN_ID'] = str(domain)
     env.pop('FASTRTPS_DEFAULT_PROFILES_FILE', None)
@@ -149,6 +155,11 @@ def child_environment(domain: int, discovery: str, executor: str) -> dict[str, s
         env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     else:
         env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'SUBNET'
+    if transport == 'udp':
+        if discovery == 'localhost':
+            raise CliError('--transport udp needs --discovery subnet or rmw-localhost (the localhost profile '
+                           'already chooses its transports)')
+        env['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(UDP_PROFILE)
     env['PYTHONPATH'] = os.pathsep.join([*workspace_pythonpath(), *filter(None, [env.get('PYTHONPATH')])])
     env['PYTHONUNBUFFERED'] = '1'
     env['FTRC_EXECUTOR'] = executor
@@ -308,8 +319,8 @@ def main(args: argparse.Namespace) -> int:
     chosen = parse_only(args.only, scenario)
     leader = 'monitor' in chosen
     domain = choose_domain(args.domain_id)
+    env = child_environment(domain, args.discovery, args.executor, args.transport)
     out = prepare_output(args.out, scenario, args.min_free_mib * 2**20)
-    env = child_environment(domain, args.discovery, args.executor)
     for key in DISCOVERY_KEYS:
         if key in env:
             os.environ[key] = env[key]

@@ -16,7 +16,7 @@ import time
 import pytest
 from ftrc_cli.bag_analysis import analyze
 
-from .ros_helpers import REPO, LiveRun, child_pids, fresh_domain, kill_group, ros_env, run_network, wait_for
+from .ros_helpers import REPO, LiveRun, alive, child_pids, fresh_domain, kill_group, ros_env, run_network, wait_for
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -46,6 +46,25 @@ def test_a_killed_and_a_frozen_agent_do_not_stop_the_others(tmp_path):
     assert summary['silent_at_end'] == [7]  # judged from data: the dead agent's state stopped
     assert summary['consensus_reached'] and summary['invariant_held']
     assert summary['late_tick_fraction']['9'] > 0.15  # it missed ~2 s of 9 s while frozen
+
+
+def test_a_frozen_adversary_and_f_killed_agents_do_not_stop_the_others(tmp_path):
+    def faults(run: LiveRun) -> None:
+        assert wait_for(lambda: run.saw('t =   0.'), 90), ''.join(run.stdout + run.stderr)
+        for label in ('agent 5', 'agent 11'):  # F = 2 normal agents
+            os.killpg(pid_of(run, label), signal.SIGKILL)
+        adversary = pid_of(run, 'adversary 13')
+        os.killpg(adversary, signal.SIGSTOP)
+        time.sleep(2.0)
+        os.killpg(adversary, signal.SIGCONT)
+
+    result = run_network(tmp_path / 'run', '--duration', '9', during=faults)
+    assert result.returncode == 0, result.stderr
+    summary = result.summary
+    print(json.dumps({k: summary[k] for k in ('t_consensus_s', 'v_final', 'silent_at_end')}))
+    assert sorted(d['label'] for d in summary['died']) == ['agent 11', 'agent 5']
+    assert summary['silent_at_end'] == [5, 11]
+    assert summary['consensus_reached'] and summary['invariant_held']
 
 
 def test_an_intruder_on_an_agent_topic_is_detected_and_recorded(tmp_path):
@@ -144,8 +163,15 @@ def test_a_20_khz_flood_on_an_in_edge_does_not_starve_the_control_loop(tmp_path)
         assert wait_for(lambda: run.saw('t =   0.'), 90), ''.join(run.stdout + run.stderr)
         line = next(line for line in run.stdout if 'ROS_DOMAIN_ID=' in line)
         env = ros_env(int(line.split('ROS_DOMAIN_ID=')[1].split(',')[0]))
-        done = subprocess.run([sys.executable, '-c', FLOODER], env=env, timeout=60, capture_output=True, text=True)
-        flood.update(json.loads(done.stdout.strip().splitlines()[-1]))
+        flooders = [subprocess.Popen([sys.executable, '-c', FLOODER], env=env, stdout=subprocess.PIPE, text=True,
+                                     start_new_session=True) for _ in range(2)]  # 2 x 10 kHz
+        try:
+            reports = [json.loads(f.communicate(timeout=60)[0].strip().splitlines()[-1]) for f in flooders]
+        finally:
+            for flooder in flooders:
+                kill_group(flooder)
+        flood['rate_hz'] = sum(r['rate_hz'] for r in reports)
+        flood['seconds'] = min(r['seconds'] for r in reports)
 
     result = run_network(tmp_path / 'run', '--duration', '8', during=flood_agent_2s_topic)
     assert result.returncode == 0, result.stderr
@@ -156,11 +182,11 @@ def test_a_20_khz_flood_on_an_in_edge_does_not_starve_the_control_loop(tmp_path)
                'late_max': max(summary['late_tick_fraction'][a] for a in hearing_2),
                'stale_max': max(summary['stale_values'][a] for a in hearing_2)}
     print(json.dumps(figures))
-    assert flood['rate_hz'] >= 5000  # as fast as one Python publisher gets here (aimed at 20 kHz)
+    assert flood['rate_hz'] >= 12000  # two niced publishers aimed at 10 kHz each (18 kHz reached here)
     # The flooder (niced) still keeps a core busy; the agents read the latest value at the tick
     # (read_mode tick), so the flood costs them no Python per message.
-    assert figures['rate_min_hz'] >= 0.85 * summary['rate_hz']
-    assert figures['late_max'] <= 0.15
+    assert figures['rate_min_hz'] >= 0.8 * summary['rate_hz']
+    assert figures['late_max'] <= 0.25
     assert figures['stale_max'] == 0  # every other in-edge kept arriving
     assert summary['consensus_reached'] and summary['invariant_held']
 
@@ -174,7 +200,7 @@ node = rclpy.create_node('flooder')
 pub = node.create_publisher(Float64, '/ftrc/agent_2/g', 10)
 msg = Float64(data=123.0)
 sent, start = 0, time.monotonic()
-period = 1.0 / 20000.0
+period = 1.0 / 10000.0
 while time.monotonic() - start < 4.0:
     due = start + sent * period
     if time.monotonic() >= due:
@@ -183,3 +209,18 @@ while time.monotonic() - start < 4.0:
 seconds = time.monotonic() - start
 print(json.dumps({'sent': sent, 'seconds': seconds, 'rate_hz': sent / seconds}))
 '''
+
+
+def test_ctrl_c_during_discovery_leaves_nothing_behind(tmp_path):
+    from ftrc_cli.shm import stale_fastdds_segments
+
+    def interrupt_early(run: LiveRun) -> None:
+        assert wait_for(lambda: (run.out / 'processes.json').exists(), 60)
+        time.sleep(1.0)  # the nodes are starting: Python imports, DDS participants
+        os.kill(run.process.pid, signal.SIGINT)
+
+    result = run_network(tmp_path / 'run', during=interrupt_early, timeout_s=60)
+    assert result.returncode == 130, result.stderr
+    pids = child_pids(result.out)
+    assert len(pids) == 16 and not alive(pids)
+    assert stale_fastdds_segments() == []

@@ -168,3 +168,21 @@ def test_simulate_cli_refuses_bad_scenario_with_exit_code_2(python, repo, tmp_pa
                          text=True, timeout=120)
     assert out.returncode == 2
     assert 'bad.yaml' in out.stderr and 'rate_hz' in out.stderr and 'Traceback' not in out.stderr
+
+
+@pytest.mark.parametrize(('description', 'change', 'key', 'words'), BAD_CASES, ids=[c[0] for c in BAD_CASES])
+def test_the_runner_refuses_every_bad_scenario_with_exit_code_2(description, change, key, words, python, repo,
+                                                                 tmp_path):
+    raw = paper_raw()
+    for k, v in change.items():
+        if v is None:
+            raw.pop(k)
+        else:
+            raw[k] = v
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text(yaml.safe_dump(raw))
+    out = subprocess.run([python, str(repo / 'scripts' / 'run_network.py'), str(bad), '--out', str(tmp_path / 'run')],
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 2, (description, out.stderr)
+    assert key in out.stderr and words in out.stderr and 'bad.yaml' in out.stderr, out.stderr
+    assert 'Traceback' not in out.stderr and not (tmp_path / 'run').exists()
