@@ -6,7 +6,10 @@
   to a fixed range of participant ports on 127.0.0.1 and so finds at most 32
   participants per host.  This profile does the same on a wider range: UDP
   bound to the loopback interface, unicast discovery to 127.0.0.1 for up to
-  200 participants, plus shared memory for the data.  run_network.py applies
+  120 participants, plus shared memory for the data.  120 is the most the
+  RTPS port mapping gives one domain (250 ports, 2 per participant after the
+  first 10): a larger range reaches the next domain's ports, and two runs on
+  neighbouring domains would discover each other (seen with 200).  run_network.py applies
   it (FASTRTPS_DEFAULT_PROFILES_FILE, ROS_AUTOMATIC_DISCOVERY_RANGE=SYSTEM_DEFAULT)
   when a localhost run needs more than 30 participants.
 -->
@@ -18,7 +21,7 @@
       <interfaceWhiteList>
         <address>127.0.0.1</address>
       </interfaceWhiteList>
-      <maxInitialPeersRange>200</maxInitialPeersRange>
+      <maxInitialPeersRange>120</maxInitialPeersRange>
     </transport_descriptor>
     <transport_descriptor>
       <transport_id>ftrc_shm</transport_id>

@@ -61,7 +61,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='ROS_DOMAIN_ID for the run (default: $ROS_DOMAIN_ID, else a random free one in 1..100)')
     parser.add_argument('--discovery', choices=['localhost', 'rmw-localhost', 'subnet'], default='localhost',
                         help='localhost (default): the Fast DDS profile config/fastdds_localhost.xml, loopback '
-                        'only, up to 200 processes; rmw-localhost: ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST '
+                        'only, up to 120 processes; rmw-localhost: ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST '
                         '(at most 32 processes); subnet: multicast on the LAN, for several machines')
     parser.add_argument('--transport', choices=['default', 'udp'], default='default',
                         help='udp: UDP only, no shared memory (config/fastdds_udp.xml), for processes that must '
@@ -148,7 +148,7 @@ def child_environment(domain: int, discovery: str, executor: str, transport: str
     env.pop('FASTRTPS_DEFAULT_PROFILES_FILE', None)
     if discovery == 'localhost':
         # rmw's own LOCALHOST range finds at most 32 participants per host and takes ~5 s for
-        # 16; this profile (loopback only, unicast to 200 ports) finds 40 in under a second.
+        # 16; this profile (loopback only, unicast to 120 ports) finds 40 in under a second.
         env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'SYSTEM_DEFAULT'
         env['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(LOCALHOST_PROFILE)
     elif discovery == 'rmw-localhost':

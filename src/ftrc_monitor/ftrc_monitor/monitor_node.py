@@ -226,7 +226,17 @@ class MonitorNode(Node):
         names = {name for name, _ in self.get_topic_names_and_types() if name.startswith(topics.NAMESPACE + '/')}
         for topic in sorted(names | set(self.expected_publishers)):
             allowed = self.expected_publishers.get(topic, [])
-            for info in self.get_publishers_info_by_topic(topic):
+            publishers = self.get_publishers_info_by_topic(topic)
+            # The graph may list one endpoint once per node of its participant: count endpoints.
+            named = {bytes(i.endpoint_gid) for i in publishers
+                     if i.node_name in allowed and i.node_namespace == topics.NAMESPACE}
+            if len(named) > len(allowed) and topic != topics.START_TOPIC:
+                # Same node name twice: a second network on this domain, or an impostor.
+                node = f'{len(named)} publishers named {allowed}, the scenario has {len(allowed)}'
+                if (topic, node) not in self.intruders:
+                    self.intruders[(topic, node)] = t
+                    self.get_logger().warning(f'intruder: {node} on {topic}')
+            for info in publishers:
                 if info.node_name.startswith('_NODE_NAME_UNKNOWN_'):
                     gid = (topic, bytes(info.endpoint_gid))
                     first = self.nameless_since.setdefault(gid, now)
