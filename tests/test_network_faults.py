@@ -44,13 +44,13 @@ while time.monotonic() < deadline and not all(counts.values()):
 for topic in counts:
     counts[topic] = 0
 window_start = time.monotonic()
-while time.monotonic() - window_start < 4.0:
+while time.monotonic() - window_start < 3.0:
     rclpy.spin_once(node, timeout_sec=0.01)
 print(json.dumps({t: c / (time.monotonic() - window_start) for t, c in counts.items()}))
 '''
 
 
-def split_run(tmp_path, name: str, fault=None, duration: float = 8.0) -> dict:
+def split_run(tmp_path, name: str, fault=None, duration: float = 12.0) -> dict:
     """Run the paper scenario split over hosts a and b; ``fault(hosts)`` runs once the experiment is on."""
     hosts = Hosts(['a', 'b'], subnet=10 + fresh_domain() % 200)
     domain = fresh_domain()
@@ -85,9 +85,13 @@ def split_run(tmp_path, name: str, fault=None, duration: float = 8.0) -> dict:
         assert follower.returncode == 0, follower_out
         summary = json.loads((out_a / 'summary.json').read_text())
         rate = summary['rate_hz']
+        # The probe's own share of the CPU limits what it can count; the local topic, published on
+        # its own host, is the reference, and must show the window fell inside the experiment.
+        local = rates['/ftrc/agent_9/g'] / rate
+        assert local >= 0.8, f'the probe window missed the experiment: local delivery {local:.2f}'
         figures.update({
-            'delivery_ratio_across': rates['/ftrc/agent_1/g'] / rate,
-            'delivery_ratio_local': rates['/ftrc/agent_9/g'] / rate,
+            'delivery_ratio_across': rates['/ftrc/agent_1/g'] / rate / local,
+            'delivery_ratio_local': local,
             't_consensus_s': summary['t_consensus_s'], 'consensus_reached': summary['consensus_reached'],
             'invariant_held': summary['invariant_held'], 'agents_reporting': summary['agents_reporting'],
             'discovery_s': summary['discovery_s'],
@@ -141,6 +145,6 @@ def test_a_partition_that_heals_is_survived(tmp_path, fault_free):
         hosts.iptables('b', '-F')
         figures['partition_s'] = time.monotonic() - began
 
-    figures = split_run(tmp_path, 'partition', fault=partition_for_two_seconds, duration=10.0)
+    figures = split_run(tmp_path, 'partition', fault=partition_for_two_seconds)
     print('partition of host b for 2 s:', json.dumps(figures), 'fault-free consensus', fault_free['t_consensus_s'])
     assert figures['consensus_reached'] and figures['invariant_held']
