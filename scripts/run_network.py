@@ -28,6 +28,7 @@ import os
 import random
 import shutil
 import signal
+import subprocess
 import sys
 import time
 from collections.abc import Sequence
@@ -299,9 +300,6 @@ class Runner:
         self.start_ns = start_ns
         return start_ns
 
-    def close(self) -> None:
-        self.node.destroy_node()
-        self.rclpy.try_shutdown()
 
 
 class Interrupted(Exception):
@@ -446,8 +444,10 @@ def main(args: argparse.Namespace) -> int:
         for signum, handler in previous.items():
             signal.signal(signum, signal.SIG_IGN)
         killed = group.stop()
-        if runner is not None:
-            runner.close()
+        # The runner's own participant is not torn down: Fast DDS can hang for ever destroying a
+        # publisher after many processes (seen with 60: a condition-variable wait in
+        # ~TimedEvent).  The process ends with os._exit instead, and a detached cleaner removes
+        # its shared-memory segments once it is gone.
         removed = clean_stale_fastdds_segments()
         if killed:
             print(f'run: {len(killed)} process(es) needed SIGKILL: {", ".join(c.label for c in killed)}',
@@ -572,5 +572,26 @@ def write_summary(out: Path, scenario: Scenario, statuses: dict[str, dict[str, o
     return 0 if verdict else 1
 
 
+def _exit_without_ros_teardown(code: int) -> None:
+    """Leave at once (no rclpy shutdown, which can hang); clean our segments after we are gone."""
+    cleaner = ('import os, sys, time\n'
+               f'sys.path.insert(0, {str(REPO / "scripts")!r})\n'
+               'from ftrc_cli.shm import clean_stale_fastdds_segments\n'
+               f'pid = {os.getpid()}\n'
+               'deadline = time.monotonic() + 30\n'
+               'while time.monotonic() < deadline:\n'
+               '    try:\n'
+               '        os.kill(pid, 0)\n'
+               '    except ProcessLookupError:\n'
+               '        break\n'
+               '    time.sleep(0.02)\n'
+               'clean_stale_fastdds_segments()\n')
+    subprocess.Popen([sys.executable, '-c', cleaner], start_new_session=True, stdin=subprocess.DEVNULL,
+                     stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
+
+
 if __name__ == '__main__':
-    raise SystemExit(run(add_arguments, main, description=__doc__))
+    _exit_without_ros_teardown(run(add_arguments, main, description=__doc__))

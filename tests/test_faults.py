@@ -223,4 +223,4 @@ def test_ctrl_c_during_discovery_leaves_nothing_behind(tmp_path):
     assert result.returncode == 130, result.stderr
     pids = child_pids(result.out)
     assert len(pids) == 16 and not alive(pids)
-    assert stale_fastdds_segments() == []
+    assert wait_for(lambda: stale_fastdds_segments() == [], 10), stale_fastdds_segments()

@@ -134,7 +134,8 @@ def test_ctrl_c_stops_every_child_and_leaves_a_readable_bag(tmp_path):
     topics = bag_topics(result.out / 'bag')  # metadata.yaml written: the monitor closed the bag
     assert topics.get('/ftrc/monitor/v', 0) > 50
     assert topics.get('/ftrc/agent_1/state', 0) > 100
-    assert stale_fastdds_segments() == []  # no shared-memory file without a living owner
+    # no shared-memory file without a living owner (the runner's own go once it has exited)
+    assert wait_for(lambda: stale_fastdds_segments() == [], 10), stale_fastdds_segments()
 
 
 def test_two_runners_on_one_domain_form_one_network(tmp_path):
