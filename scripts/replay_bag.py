@@ -37,22 +37,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def load_messages(bag: Path, only: set[str] | None) -> list[tuple[str, str, int, bytes]]:
-    from ftrc_cli.bags import BagData, BagReadError, _files, _mcap_stream_messages, _rosbags_messages, _sqlite_messages
+    from ftrc_cli.bags import BagReadError, raw_messages
 
     try:
-        target, storage, meta = _files(bag)
+        messages, problems = raw_messages(bag)
     except BagReadError as err:
         raise CliError(str(err)) from err
-    sink = BagData(path=bag, storage=storage, complete=meta is not None, scenario_yaml=None)
-    if meta is not None and target.is_dir():
-        source = _rosbags_messages(target)
-    elif storage == 'mcap':
-        source = _mcap_stream_messages(target if target.is_file() else next(target.glob('*.mcap')), sink)
-    else:
-        source = _sqlite_messages(target if target.is_file() else next(target.glob('*.db3')), sink)
-    messages = [m for m in source if only is None or m[0] in only]
-    messages.sort(key=lambda m: m[2])
-    return messages
+    for problem in problems:
+        print(f'warning: {problem}', file=sys.stderr)
+    return [m for m in messages if only is None or m[0] in only]
 
 
 def main(args: argparse.Namespace) -> int:

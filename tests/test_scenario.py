@@ -36,6 +36,16 @@ def test_shipped_sound_scenarios_load(name):
     assert load_scenario(SCENARIOS / f'{name}.yaml').warnings == ()
 
 
+def changed(raw: dict, change: dict) -> dict:
+    """``raw`` with ``change`` applied; a None value removes the key."""
+    for key, value in change.items():
+        if value is None:
+            raw.pop(key)
+        else:
+            raw[key] = value
+    return raw
+
+
 BAD_CASES = [
     # (description, change to the paper scenario, key named in the message, words in the message)
     ('unknown top-level key', {'alfa': 3}, 'alfa', 'unknown key'),
@@ -85,12 +95,7 @@ BAD_CASES = [
 
 @pytest.mark.parametrize(('description', 'change', 'key', 'words'), BAD_CASES, ids=[c[0] for c in BAD_CASES])
 def test_bad_scenarios_are_refused_naming_the_key(description, change, key, words):
-    raw = paper_raw()
-    for k, v in change.items():
-        if v is None:
-            raw.pop(k)
-        else:
-            raw[k] = v
+    raw = changed(paper_raw(), change)
     with pytest.raises(ScenarioError) as caught:
         parse_scenario(raw, source='case.yaml')
     message = str(caught.value)
@@ -173,12 +178,7 @@ def test_simulate_cli_refuses_bad_scenario_with_exit_code_2(python, repo, tmp_pa
 @pytest.mark.parametrize(('description', 'change', 'key', 'words'), BAD_CASES, ids=[c[0] for c in BAD_CASES])
 def test_the_runner_refuses_every_bad_scenario_with_exit_code_2(description, change, key, words, python, repo,
                                                                  tmp_path):
-    raw = paper_raw()
-    for k, v in change.items():
-        if v is None:
-            raw.pop(k)
-        else:
-            raw[k] = v
+    raw = changed(paper_raw(), change)
     bad = tmp_path / 'bad.yaml'
     bad.write_text(yaml.safe_dump(raw))
     out = subprocess.run([python, str(repo / 'scripts' / 'run_network.py'), str(bad), '--out', str(tmp_path / 'run')],

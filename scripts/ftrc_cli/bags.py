@@ -100,13 +100,7 @@ def read_bag(path: Path) -> BagData:
     if meta is None:
         bag.problems.append('no metadata.yaml: the recorder did not close the bag (killed?); reading what was flushed')
     typestore = get_typestore(Stores.ROS2_JAZZY)
-    if meta is not None and target.is_dir():
-        messages = _rosbags_messages(target)
-    elif storage == 'mcap':
-        messages = _mcap_stream_messages(target if target.is_file() else next(target.glob('*.mcap')), bag)
-    else:
-        messages = _sqlite_messages(target if target.is_file() else next(target.glob('*.db3')), bag)
-    for topic, msgtype, timestamp, raw in messages:
+    for topic, msgtype, timestamp, raw in _messages(target, storage, meta, bag):
         bag.message_count += 1
         bag.topic_types.setdefault(topic, msgtype)
         try:
@@ -131,6 +125,23 @@ def read_bag(path: Path) -> BagData:
     elif not bag.ftrc_topics:
         bag.problems.append('no /ftrc topic in the bag: not a bag of this project')
     return bag
+
+
+def _messages(target: Path, storage: str, meta: Path | None, bag: BagData) -> Iterator[tuple[str, str, int, bytes]]:
+    """Every message of the bag as (topic, msgtype, receive time [ns], CDR bytes), problems noted in ``bag``."""
+    if meta is not None and target.is_dir():
+        return _rosbags_messages(target)
+    if storage == 'mcap':
+        return _mcap_stream_messages(target if target.is_file() else next(target.glob('*.mcap')), bag)
+    return _sqlite_messages(target if target.is_file() else next(target.glob('*.db3')), bag)
+
+
+def raw_messages(path: Path) -> tuple[list[tuple[str, str, int, bytes]], list[str]]:
+    """All messages of a bag in receive-time order, and the problems met reading it (for replays)."""
+    target, storage, meta = _files(Path(path))
+    sink = BagData(path=Path(path), storage=storage, complete=meta is not None, scenario_yaml=None)
+    messages = sorted(_messages(target, storage, meta, sink), key=lambda m: m[2])
+    return messages, sink.problems
 
 
 def _rosbags_messages(folder: Path) -> Iterator[tuple[str, str, int, bytes]]:
