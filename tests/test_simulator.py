@@ -128,3 +128,23 @@ def test_simulate_cli_json_keys_and_plot(python, repo, tmp_path):
     assert {'v0', 'bound_s', 't_consensus_s', 'v_final', 'invariant_held'} <= set(data)
     assert data['t_consensus_s'] <= data['bound_s'] and data['invariant_held'] is True
     assert plot.stat().st_size > 10_000 and plot.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
+
+
+@pytest.mark.parametrize('workers', [2, 3])
+def test_threaded_chunks_give_the_same_trajectories_as_one_thread(workers):
+    """The chunked control law (bench speed) must not change a single bit of the result."""
+    raw = paper_raw()
+    raw.update({'n': 40, 'graph': {'type': 'circulant', 'k': 11}, 'initial_states': {'uniform': [0.0, 50.0]},
+                'duration_s': 1.0})
+    raw['adversaries'] = [
+        {'agent': 2, 'signal': {'model': 'uniform_noise', 'low': -100.0, 'high': 100.0}},
+        {'agent': 25, 'kind': 'byzantine', 'signal': {'model': 'extreme', 'side': 'high', 'margin': 5.0},
+         'recipients': {26: -50.0}},
+    ]
+    with warnings.catch_warnings():
+        warnings.simplefilter('ignore')
+        scenario = parse_scenario(raw)
+    serial = simulate(scenario, workers=1)
+    chunked = simulate(scenario, workers=workers)
+    np.testing.assert_array_equal(serial.states, chunked.states)
+    assert serial.verdict == chunked.verdict

@@ -9,6 +9,8 @@ computes ``u_i`` from what it received, and ``x_i(t + dt) = x_i(t) + dt u_i``.
 
 from __future__ import annotations
 
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -55,13 +57,37 @@ def in_neighbour_index(graph: Digraph, agents: tuple[int, ...]) -> np.ndarray:
 
     Missing entries point at index ``n``, a slot that always holds NaN.
     """
-    d_max = max((len(graph.in_of(i)) for i in agents), default=0)
+    rows = [graph.in_of(i) for i in agents]
+    degrees = np.fromiter((len(row) for row in rows), dtype=np.intp, count=len(rows))
+    d_max = int(degrees.max()) if len(rows) else 0
     table = np.full((d_max, len(agents)), graph.n, dtype=np.intp)
-    for column, agent in enumerate(agents):
-        row = graph.in_of(agent)
+    if len(rows) and (degrees == d_max).all():
+        # Regular in-degree (circulants, complete graphs): one array copy, no Python per agent.
+        table[:] = np.asarray(rows, dtype=np.intp).reshape(len(rows), d_max).T - 1
+        return table
+    for column, row in enumerate(rows):
         table[:len(row), column] = row
         table[:len(row), column] -= 1
     return table
+
+
+#: Below this many normal agents the simulator uses one thread: chunking costs more than it saves.
+PARALLEL_MIN_AGENTS = 20_000
+
+
+def default_workers(normal_agents: int) -> int:
+    """Threads for a run of ``normal_agents``: up to 2 (or ``$FTRC_SIM_WORKERS``) for large runs.
+
+    numpy releases the GIL in ``take``, ``sort`` and the ufuncs the control law uses, so the
+    agents' columns split across threads run in parallel; the result is identical (every
+    column is computed by the same operations whatever the chunking).
+    """
+    configured = os.environ.get('FTRC_SIM_WORKERS')
+    if configured:
+        return max(1, int(configured))
+    if normal_agents < PARALLEL_MIN_AGENTS:
+        return 1
+    return max(1, min(2, os.cpu_count() or 1))
 
 
 @dataclass(frozen=True, slots=True)
@@ -72,7 +98,8 @@ class _AdversaryEdge:
     signal: Signal
 
 
-def simulate(scenario: Scenario, *, record_states: bool = True, steps: int | None = None) -> SimulationResult:
+def simulate(scenario: Scenario, *, record_states: bool = True, steps: int | None = None,
+             workers: int | None = None) -> SimulationResult:
     """Run ``scenario`` in the vectorized simulator.
 
     Parameters
@@ -84,6 +111,9 @@ def simulate(scenario: Scenario, *, record_states: bool = True, steps: int | Non
         always recorded.
     steps
         Number of control steps; default ``scenario.steps``.
+    workers
+        Threads that compute the control law over disjoint chunks of agents
+        (default :func:`default_workers`); the result does not depend on it.
 
     Examples
     --------
@@ -125,7 +155,17 @@ def simulate(scenario: Scenario, *, record_states: bool = True, steps: int | Non
     x = np.asarray(scenario.initial_states, dtype=np.float64).copy()
     values = np.empty(n + 1, dtype=np.float64)
     values[n] = np.nan
-    received = np.empty(table.shape, dtype=np.float64)
+    n_workers = max(1, min(workers if workers is not None else default_workers(len(normal)), len(normal)))
+    bounds = np.linspace(0, len(normal), n_workers + 1).astype(int)
+    chunks = [(int(lo), int(hi)) for lo, hi in zip(bounds[:-1], bounds[1:], strict=True) if hi > lo]
+    # Each chunk owns contiguous copies of its columns: strided views sort slower.
+    tables = [np.ascontiguousarray(table[:, lo:hi]) for lo, hi in chunks]
+    buffers = [np.empty(t.shape, dtype=np.float64) for t in tables]
+    # Adversary edges by chunk, with the column local to the chunk's buffer.
+    edges_by_chunk: list[list[tuple[_AdversaryEdge, int]]] = [[] for _ in chunks]
+    for edge in edges:
+        index = next(c for c, (lo, hi) in enumerate(chunks) if lo <= edge.column < hi)
+        edges_by_chunk[index].append((edge, edge.column - chunks[index][0]))
     times = np.arange(total_steps + 1, dtype=np.float64) * dt
     history = np.empty((total_steps + 1, n)) if record_states else None
     high = np.empty(total_steps + 1)
@@ -134,6 +174,9 @@ def simulate(scenario: Scenario, *, record_states: bool = True, steps: int | Non
     protocol = scenario.protocol
     identity = protocol is not Protocol.FTRC
 
+    edge_values: dict[tuple[int, int], float] = {}
+    x_next = np.empty(len(normal), dtype=np.float64)
+    pool = ThreadPoolExecutor(len(chunks) - 1) if len(chunks) > 1 else None
     for step in range(total_steps + 1):
         t = step * dt
         heard = {k: x[idx] for k, idx in adversary_in.items()} if uses_heard else {}
@@ -148,22 +191,37 @@ def simulate(scenario: Scenario, *, record_states: bool = True, steps: int | Non
         if step == total_steps:
             break
         values[:n] = x if identity else g(x)
-        np.take(values, table, out=received)
         claims = {k: signal.value(step, t, heard.get(k)) for k, signal in broadcasts.items()}
-        for edge in edges:
-            if edge.sender in claims:
-                claimed = claims[edge.sender]
-            else:
-                claimed = edge.signal.value(step, t, heard.get(edge.sender))
-            if claimed is None:
-                received[edge.slot, edge.column] = np.nan
-            else:
-                received[edge.slot, edge.column] = claimed if identity else float(g(claimed))
+        for chunk_edges in edges_by_chunk:
+            for edge, _column in chunk_edges:
+                if edge.sender in claims:
+                    claimed = claims[edge.sender]
+                else:
+                    claimed = edge.signal.value(step, t, heard.get(edge.sender))
+                edge_values[(edge.slot, edge.column)] = (
+                    np.nan if claimed is None else claimed if identity else float(g(claimed)))
         own = values[normal_index]
-        u = control_inputs_vectorized(protocol, own, received, scenario.f, scenario.alpha,
-                                      neighbour_axis=0, overwrite_received=True)
-        x[normal_index] = normal_x + dt * u
 
+        def control_chunk(index: int) -> None:
+            lo, hi = chunks[index]
+            buffer = buffers[index]
+            np.take(values, tables[index], out=buffer)
+            for edge, column in edges_by_chunk[index]:
+                buffer[edge.slot, column] = edge_values[(edge.slot, edge.column)]
+            u = control_inputs_vectorized(protocol, own[lo:hi], buffer, scenario.f, scenario.alpha,
+                                          neighbour_axis=0, overwrite_received=True)
+            x_next[lo:hi] = normal_x[lo:hi] + dt * u
+
+        if pool is None:
+            control_chunk(0)
+        else:
+            futures = [pool.submit(control_chunk, index) for index in range(1, len(chunks))]
+            control_chunk(0)
+            for future in futures:
+                future.result()
+        x[normal_index] = x_next
+    if pool is not None:
+        pool.shutdown()
     judged = verdict_from_extremes(times, high, low, alpha=scenario.alpha, epsilon=scenario.epsilon,
                                    tolerance=scenario.alpha * dt, tolerance_s=dt)
     return SimulationResult(times=times, states=history, v=high - low, high=high, low=low,
