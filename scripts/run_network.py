@@ -31,7 +31,7 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 
 import yaml
@@ -48,9 +48,10 @@ from ftrc_cli.processes import Child, ProcessGroup
 from ftrc_cli.shm import clean_stale_fastdds_segments
 
 from ftrc_core import topics
-from ftrc_core.network import RUNNER_NODE, NodePlan, plan_network
+from ftrc_core.network import RUNNER_NODE, NodePlan, agent_groups, host_name, host_plan, plan_network
 from ftrc_core.scenario import Scenario
 from ftrc_core.simulator import simulate
+from ftrc_core.timing import merged
 
 
 
@@ -68,7 +69,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='udp: UDP only, no shared memory (config/fastdds_udp.xml), for processes that must '
                         'talk over a (virtual) network; needs --discovery subnet or rmw-localhost')
     parser.add_argument('--nodes-per-process', type=int, default=1, metavar='N',
-                        help='host N agent nodes per process on one executor (default 1: a process per node)')
+                        help='run the agents N to a node and process (agent_host: shared subscriptions, one '
+                        'vectorized tick; default 1: a node and a process per agent)')
     parser.add_argument('--only', metavar='PARTS',
                         help="start only part of the scenario, e.g. 'agents:1-7', 'agents:8-15,monitor' (multi-host)")
     parser.add_argument('--discovery-timeout', type=float, default=60.0, metavar='SECONDS',
@@ -212,31 +214,32 @@ def write_params(path: Path, plans: Sequence[NodePlan]) -> Path:
     return path
 
 
-def spawn_network(group: ProcessGroup, plans: Sequence[NodePlan], out: Path, *, nodes_per_process: int,
-                  python: str) -> list[Child]:
+def spawn_network(group: ProcessGroup, plans: Sequence[NodePlan], out: Path, *, scenario: Scenario,
+                  nodes_per_process: int, python: str) -> list[Child]:
     params_dir, logs = out / 'params', out / 'logs'
-    agents = [p for p in plans if p.role == 'agent']
+    agents = {p.agent: p for p in plans if p.role == 'agent'}
     others = [p for p in plans if p.role != 'agent']
     children = []
     module = {'agent': 'ftrc_agent.agent_node', 'adversary': 'ftrc_adversary.adversary_node',
-              'monitor': 'ftrc_monitor.monitor_node'}
+              'monitor': 'ftrc_monitor.monitor_node', 'agent_host': 'ftrc_agent.agent_host'}
+    singles: list[NodePlan] = []
     if nodes_per_process > 1:
-        for first in range(0, len(agents), nodes_per_process):
-            chunk = agents[first:first + nodes_per_process]
-            ids = ','.join(str(p.agent) for p in chunk)
-            label = f'agents {ids}'
-            params = write_params(params_dir / f'agents_{chunk[0].agent}-{chunk[-1].agent}.yaml', chunk)
-            command = [python, '-m', 'ftrc_agent.agent_host', '--agents', ids, '--ros-args',
-                       '--params-file', str(params)]
-            children.append(group.spawn(label, command, logs / f'agents_{chunk[0].agent}-{chunk[-1].agent}.log'))
-        singles = others
+        # Hosts follow the scenario's grouping, so that split runners (--only) agree on names.
+        for members in agent_groups(scenario, nodes_per_process):
+            chosen = [agents[a] for a in members if a in agents]
+            if chosen:
+                singles.append(host_plan(host_name(members), chosen))
     else:
-        singles = [*agents, *others]
+        singles.extend(agents.values())
+    singles.extend(others)
     for plan in singles:
         params = write_params(params_dir / f'{plan.name}.yaml', [plan])
         command = [python, '-m', module[plan.role], '--ros-args', '-r', f'__node:={plan.name}',
                    '--params-file', str(params)]
-        children.append(group.spawn(plan.label, command, logs / f'{plan.name}.log'))
+        label = plan.label
+        if plan.role == 'agent_host':
+            label = 'agents ' + ','.join(str(a) for a in plan.parameters['agent_ids'])  # type: ignore[attr-defined]
+        children.append(group.spawn(label, command, logs / f'{plan.name}.log'))
     return children
 
 
@@ -327,7 +330,8 @@ def main(args: argparse.Namespace) -> int:
     use_workspace()
     (out / 'scenario.yaml').write_text(scenario.to_yaml(), encoding='utf-8')
     bag_path = out / 'bag'
-    plans = plan_network(scenario, stale_after_s=args.stale_after, bag_path=str(bag_path))
+    plans = plan_network(scenario, stale_after_s=args.stale_after, bag_path=str(bag_path),
+                         nodes_per_process=args.nodes_per_process)
     monitor_plan = next(p for p in plans if p.role == 'monitor')
     monitor_plan.parameters['summary_path'] = str(out / 'monitor_summary.json')
     plans = [p for p in plans if p.label in chosen]
@@ -347,7 +351,7 @@ def main(args: argparse.Namespace) -> int:
     died: list[dict[str, object]] = []
     result = 1
     try:
-        children = spawn_network(group, plans, out, nodes_per_process=args.nodes_per_process,
+        children = spawn_network(group, plans, out, scenario=scenario, nodes_per_process=args.nodes_per_process,
                                  python=sys.executable)
         (out / 'processes.json').write_text(json.dumps(
             [{'label': c.label, 'pid': c.pid, 'log': str(c.log_path)} for c in children], indent=2), encoding='utf-8')
@@ -478,6 +482,19 @@ def resource_figures(start: dict[str, tuple[float, float]], end: dict[str, tuple
     }
 
 
+def timing_figures(agent_statuses: Iterable[dict[str, object]]) -> dict[str, object]:
+    """The agents' final latency histograms merged: one-hop latency and wake-up lateness."""
+    hops, wakes = [], []
+    for status in agent_statuses:
+        if isinstance(status.get('hop_latency'), dict):
+            hops.append(status['hop_latency'])
+        if isinstance(status.get('tick_lateness'), dict):
+            wakes.append(status['tick_lateness'])
+    hop, wake = merged(hops), merged(wakes)  # type: ignore[arg-type]
+    return {'hop_latency_ms': hop.summary(), 'tick_lateness_ms': wake.summary(),
+            'hop_latency_under_2ms': hop.fraction_within(2_000_000)}
+
+
 def write_summary(out: Path, scenario: Scenario, statuses: dict[str, dict[str, object]], summary_file: Path,
                   died: list[dict[str, object]], domain: int, discovery_s: float, processes: int,
                   args: argparse.Namespace, resources: dict[str, object]) -> int:
@@ -491,6 +508,7 @@ def write_summary(out: Path, scenario: Scenario, statuses: dict[str, dict[str, o
     by_id = {int(label.split()[1]): s for label, s in agents.items()}
     simulated = simulate(scenario, record_states=False).verdict
     band = 2.0 * scenario.alpha * scenario.dt_s
+    timing = timing_figures(agents.values())
     summary: dict[str, object] = {
         'v0': verdict.get('v0'),
         'bound_s': verdict.get('bound_s'),
@@ -526,6 +544,7 @@ def write_summary(out: Path, scenario: Scenario, statuses: dict[str, dict[str, o
         'intruders': verdict.get('intruders', []),
         'silent_at_end': verdict.get('silent_at_end', []),
         'resources': resources,
+        **timing,
     }
     (out / 'summary.json').write_text(json.dumps(summary, indent=2), encoding='utf-8')
     rates = [r for r in summary['achieved_rate_hz'].values() if isinstance(r, (int, float))]  # type: ignore[union-attr]
@@ -547,6 +566,10 @@ def write_summary(out: Path, scenario: Scenario, statuses: dict[str, dict[str, o
     if rates:
         print(f'  agents              {len(rates)} reporting, rate {min(rates):.1f}-{max(rates):.1f} Hz '
               f'(target {scenario.rate_hz:g}), late ticks {max(lates):.2%} at most')
+    hop = timing['hop_latency_ms']
+    if hop['samples']:
+        print(f"  one-hop latency     p50 {hop['p50_ms']:.2f} ms, p99 {hop['p99_ms']:.2f} ms over {hop['samples']} "
+              f"samples taken (DDS source timestamp to reception)")
     print(f"  resources           {resources['cpu_cores_total']:.2f} cores busy, "
           f"{resources['rss_mib_total']:.0f} MiB resident in {processes} processes")
     if died:

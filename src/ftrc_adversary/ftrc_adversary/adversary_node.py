@@ -21,6 +21,7 @@ import time
 from functools import partial
 
 import numpy as np
+import rclpy
 from rclpy.node import Node
 from std_msgs.msg import Float64, Header, String
 
@@ -30,12 +31,15 @@ from ftrc_agent.ros_common import (
     VALUE_PUB_QOS,
     VALUE_SUB_QOS,
     declare,
-    spin_nodes,
+    run_nodes,
     status_json,
+    take,
+    take_latest,
 )
 from ftrc_core import topics
 from ftrc_core.gfunctions import PAPER_COEFFICIENTS, make_g
 from ftrc_core.signals import compile_signal, validate_signal
+from ftrc_core.timing import next_tick_ns
 
 PARAMETERS = (
     ('agent_id', 1, "this adversary's agent id k"),
@@ -51,7 +55,12 @@ PARAMETERS = (
     ('duration_s', 10.0, 'length of the experiment [s]'),
     ('initial_state', 0.0, 'state published before the start'),
     ('seed', 0, 'scenario seed; random signals are seeded with (seed, agent, recipient)'),
+    ('tick_phase', 0.0, "this node's offset on the network's tick grid, as a fraction of the period [0, 1)"),
+    ('loop', 'paced', 'paced: sleep to each tick, no executor in the publishing path; executor: an rclpy timer'),
 )
+
+#: Status messages are published this often [ns].
+STATUS_PERIOD_NS = 500_000_000
 
 
 class AdversaryNode(Node):
@@ -84,36 +93,74 @@ class AdversaryNode(Node):
         self.initial_state = float(p['initial_state'])
         heard_topics = [t for t in p['heard_state_topics'] if t]
         self.heard = np.full(len(heard_topics), np.nan)
+        self.loop = str(p['loop'])
+        if self.loop not in ('paced', 'executor'):
+            raise ValueError(f"adversary {self.agent_id}: loop must be 'paced' or 'executor', got {self.loop!r}")
+        self.phase_ns = int(float(p['tick_phase']) % 1.0 * self.dt_ns)
+        self.next_tick_ns = next_tick_ns(time.time_ns(), self.phase_ns, self.dt_ns)
+        self.next_status_ns = 0
+        # Subscriptions the tick takes from (paced loop) live on an inbox node nobody spins.
+        self.inbox = (rclpy.create_node(f'{node_name}_inbox', namespace=namespace, context=self.context,
+                                        start_parameter_services=False, enable_rosout=False)
+                      if self.loop == 'paced' else self)
         self.heard_subs = [
-            self.create_subscription(Float64, topic, partial(self._on_heard, slot), VALUE_SUB_QOS)
+            self.inbox.create_subscription(Float64, topic, partial(self._on_heard, slot), VALUE_SUB_QOS)
             for slot, topic in enumerate(heard_topics)
         ] if any(s.model == 'extreme' for s in [*self.signals, self.state_signal]) else []
         self.publishers_by_output = [self.create_publisher(Float64, t, VALUE_PUB_QOS) for t in outputs]
         self.state_pub = self.create_publisher(Float64, topics.state_topic(self.agent_id), VALUE_PUB_QOS)
         self.status_pub = self.create_publisher(String, topics.status_topic(self.agent_id), STATUS_QOS)
-        self.start_sub = self.create_subscription(Header, topics.START_TOPIC, self._on_start, START_QOS)
+        self.start_sub = self.inbox.create_subscription(Header, topics.START_TOPIC, self._on_start, START_QOS)
         self.start_ns: int | None = None
         self.run_id = ''
         self.silent_outputs = 0
         self.sent = 0
         self.msg = Float64()
-        self.timer = self.create_timer(self.dt_s, self._on_tick)
-        self.status_timer = self.create_timer(0.5, self._publish_status)
+        if self.loop == 'executor':
+            self.timer = self.create_timer(self.dt_s, lambda: self.wake(time.time_ns()))
 
     def _on_heard(self, slot: int, msg: Float64) -> None:
         self.heard[slot] = msg.data
 
     def _on_start(self, msg: Header) -> None:
-        self.start_ns = msg.stamp.sec * 1_000_000_000 + msg.stamp.nanosec
-        self.run_id = msg.frame_id
+        start = msg.stamp.sec * 1_000_000_000 + msg.stamp.nanosec
+        if start != self.start_ns:
+            self.start_ns = start
+            self.run_id = msg.frame_id
+            self.next_tick_ns = next_tick_ns(time.time_ns(), start + self.phase_ns, self.dt_ns)
 
-    def _on_tick(self) -> None:
-        now = time.time_ns()
+    def close(self) -> None:
+        """Destroy the inbox node (paced loop)."""
+        if self.inbox is not self:
+            self.inbox.destroy_node()
+
+    def next_wakeup_ns(self) -> int:
+        """When the paced loop must call :meth:`wake` next [ns, system clock]."""
+        return self.next_tick_ns
+
+    def wake(self, now: int) -> None:
+        """One publishing tick (and a status every 0.5 s)."""
+        self.next_tick_ns = next_tick_ns(now, self.next_tick_ns, self.dt_ns)
+        if self.inbox is not self:
+            taken = take(self.start_sub)
+            if taken is not None:
+                self._on_start(taken[0])
+            for slot, subscription in enumerate(self.heard_subs):
+                heard = take_latest(subscription)
+                if heard is not None:
+                    self.heard[slot] = heard[0]
+        self._tick(now)
+        if now >= self.next_status_ns:
+            self.next_status_ns = now + STATUS_PERIOD_NS
+            self._publish_status()
+
+    def _tick(self, now: int) -> None:
         if self.start_ns is None or now < self.start_ns:
             # Before the start every adversary looks normal: it publishes its initial state.
             self._send_all([self.initial_state] * len(self.signals), self.initial_state)
             return
-        step = min((now - self.start_ns) // self.dt_ns, self.total_steps)
+        # Step k is due at start + phase + k dt, the agents' grid.
+        step = max(0, min((now - self.start_ns - self.phase_ns + self.dt_ns // 2) // self.dt_ns, self.total_steps))
         t = step * self.dt_s
         heard = self.heard if self.heard.size else None
         claims = [signal.value(step, t, heard) for signal in self.signals]
@@ -141,7 +188,7 @@ class AdversaryNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Entry point: ``python -m ftrc_adversary.adversary_node --ros-args ...``."""
-    return spin_nodes(lambda: [AdversaryNode()], sys.argv if args is None else args)
+    return run_nodes(lambda: [AdversaryNode()], sys.argv if args is None else args)
 
 
 if __name__ == '__main__':

@@ -1,35 +1,245 @@
-"""Several agent nodes in one process on one executor (``--nodes-per-process``).
+"""Many FTRC-P agents in one node and one process (``--nodes-per-process``).
 
-For networks larger than one process per node allows on a small machine::
+For networks larger than a process per agent allows on a small machine::
 
-    python -m ftrc_agent.agent_host --agents 1,3,4 --ros-args --params-file agents.yaml
+    python -m ftrc_agent.agent_host --ros-args -r __node:=agents_1_8 --params-file agents_1_8.yaml
 
-The parameter file holds one ``/ftrc/agent_<i>`` section per agent.
+One node publishes ``/ftrc/agent_<i>/g``, ``/state`` and ``/status`` for every
+hosted agent, exactly as the agents' own nodes would, and holds one
+subscription per in-edge topic that comes from outside the host.  At every
+tick of the grid it takes the latest sample of each of those, reads the
+values of in-edges between hosted agents straight from memory (the value at
+this tick, as the simulator does; no middleware, no latency), and computes
+every hosted agent's input at once with
+:func:`ftrc_core.protocol.control_inputs_vectorized`, the function the
+simulator uses.  One clock steps all hosted agents together.
 """
 
 from __future__ import annotations
 
-import argparse
 import sys
+import time
 
-from rclpy.utilities import remove_ros_args
+import numpy as np
+import rclpy
+from rclpy.node import Node
+from std_msgs.msg import Float64, Header, String
 
 from ftrc_core import topics
+from ftrc_core.gfunctions import PAPER_COEFFICIENTS, make_g
+from ftrc_core.protocol import Protocol, control_inputs_vectorized
+from ftrc_core.timing import LatencyHistogram, StepClock, next_tick_ns
 
-from .agent_node import AgentNode
-from .ros_common import spin_nodes
+from .ros_common import (
+    START_QOS,
+    STATUS_QOS,
+    VALUE_PUB_QOS,
+    VALUE_SUB_QOS,
+    declare,
+    run_nodes,
+    status_json,
+    take,
+    take_latest,
+)
+
+PARAMETERS = (
+    ('agent_ids', [1], 'ids of the hosted agents (1-based, as in the paper)'),
+    ('in_topics', [''], "every hosted agent's in-edge topics, concatenated in agent_ids order"),
+    ('in_counts', [0], 'how many of in_topics belong to each hosted agent'),
+    ('initial_states', [0.0], 'x_i(0) of each hosted agent'),
+    ('f', 2, 'F of the F-local model'),
+    ('alpha', 10.0, 'gain alpha of eq. (3) [state units / s]'),
+    ('g_coefficients', list(PAPER_COEFFICIENTS), 'g as polynomial coefficients c0, c1, ... (odd, non-negative)'),
+    ('protocol', 'ftrc', 'update law: ftrc (eq. 3), arcp or linear'),
+    ('rate_hz', 100.0, 'control rate [Hz]'),
+    ('duration_s', 10.0, 'integrate for this long after the start time, then hold [s]'),
+    ('stale_after_s', 0.5, 'an in-edge not heard for this long counts as silent [s]'),
+    ('tick_phase', 0.0, "this node's offset on the network's tick grid, as a fraction of the period [0, 1)"),
+    ('max_catch_up_steps', 1, 'most Euler steps taken in one tick after missed periods'),
+)
+
+#: Status messages are published this often [ns].
+STATUS_PERIOD_NS = 500_000_000
+
+
+class AgentHostNode(Node):
+    """Hosts several normal agents: shared subscriptions, one tick, one vectorized control law."""
+
+    loop = 'paced'
+
+    def __init__(self, node_name: str = 'agents', *, namespace: str = topics.NAMESPACE) -> None:
+        super().__init__(node_name, namespace=namespace)
+        p = declare(self, PARAMETERS)
+        self.agent_ids = [int(a) for a in p['agent_ids']]
+        in_topics = [t for t in p['in_topics'] if t]
+        counts = [int(c) for c in p['in_counts']]
+        initial = [float(v) for v in p['initial_states']]
+        if len(counts) != len(self.agent_ids) or len(initial) != len(self.agent_ids) or sum(counts) != len(in_topics):
+            raise ValueError(f'{node_name}: {len(self.agent_ids)} agents but {len(counts)} in_counts, '
+                             f'{len(initial)} initial_states and {len(in_topics)} in_topics (sum of in_counts '
+                             f'{sum(counts)})')
+        self.f = int(p['f'])
+        self.alpha = float(p['alpha'])
+        self.protocol = Protocol(p['protocol'])
+        self.g = make_g({'polynomial': list(p['g_coefficients'])})
+        self.dt_s = 1.0 / float(p['rate_hz'])
+        self.dt_ns = int(round(1e9 * self.dt_s))
+        self.total_steps = int(round(float(p['duration_s']) / self.dt_s))
+        self.stale_ns = int(1e9 * float(p['stale_after_s']))
+        self.max_catch_up = max(1, int(p['max_catch_up_steps']))
+        self.phase_ns = int(float(p['tick_phase']) % 1.0 * self.dt_ns)
+        m = len(self.agent_ids)
+        self.x = np.asarray(initial, dtype=np.float64)
+        self.u = np.zeros(m)
+
+        # Values vector: [g of hosted agents (m) | latest remote values (r) | NaN].  The table
+        # says, for each hosted agent and in-edge slot, which entry it reads.
+        local_slot = {topics.g_topic(agent): index for index, agent in enumerate(self.agent_ids)}
+        remote_topics = sorted({t for t in in_topics if t not in local_slot})
+        remote_slot = {t: m + index for index, t in enumerate(remote_topics)}
+        self.remote_topics = remote_topics
+        self.values = np.full(m + len(remote_topics) + 1, np.nan)
+        self.nan_slot = m + len(remote_topics)
+        width = max(counts, default=0)
+        self.table = np.full((m, width), self.nan_slot, dtype=np.intp)
+        first = 0
+        self.in_topics_of: list[list[str]] = []
+        for row, count in enumerate(counts):
+            own = in_topics[first:first + count]
+            self.in_topics_of.append(own)
+            for column, topic in enumerate(own):
+                self.table[row, column] = local_slot.get(topic, remote_slot.get(topic, self.nan_slot))
+            first += count
+        self.remote_values = self.values[m:m + len(remote_topics)]
+        self.remote_heard_ns = np.zeros(len(remote_topics), dtype=np.int64)
+
+        self.start_ns: int | None = None
+        self.clock: StepClock | None = None
+        self.finished = False
+        self.final_status_sent = False
+        self.updates = 0
+        self.stale_values = 0
+        self.dropped_non_finite = 0
+        self.run_id = ''
+        self.hop_latency = LatencyHistogram()
+        self.tick_lateness = LatencyHistogram()
+        self.next_tick_ns = next_tick_ns(time.time_ns(), self.phase_ns, self.dt_ns)
+        self.next_status_ns = 0
+
+        self.g_pubs = [self.create_publisher(Float64, topics.g_topic(a), VALUE_PUB_QOS) for a in self.agent_ids]
+        self.state_pubs = [self.create_publisher(Float64, topics.state_topic(a), VALUE_PUB_QOS)
+                           for a in self.agent_ids]
+        self.status_pubs = [self.create_publisher(String, topics.status_topic(a), STATUS_QOS)
+                            for a in self.agent_ids]
+        # Taken at the tick, never spun: an inbox node without services or rosout.
+        self.inbox = rclpy.create_node(f'{node_name}_inbox', namespace=namespace, context=self.context,
+                                       start_parameter_services=False, enable_rosout=False)
+        self.remote_subs = [self.inbox.create_subscription(Float64, t, lambda _msg: None, VALUE_SUB_QOS)
+                            for t in remote_topics]
+        self.start_sub = self.inbox.create_subscription(Header, topics.START_TOPIC, lambda _msg: None, START_QOS)
+        self.msg = Float64()
+
+    def close(self) -> None:
+        """Destroy the inbox node."""
+        self.inbox.destroy_node()
+
+    def next_wakeup_ns(self) -> int:
+        """When the paced loop must call :meth:`wake` next [ns, system clock]."""
+        return self.next_tick_ns
+
+    def _on_start(self, msg: Header) -> None:
+        start = msg.stamp.sec * 1_000_000_000 + msg.stamp.nanosec
+        if self.start_ns != start:
+            self.start_ns = start
+            self.run_id = msg.frame_id
+            anchor = start + self.phase_ns
+            self.clock = StepClock(dt_ns=self.dt_ns, total_steps=self.total_steps, anchor_ns=anchor,
+                                   max_catch_up=self.max_catch_up)
+            self.next_tick_ns = next_tick_ns(time.time_ns(), anchor, self.dt_ns)
+            self.get_logger().info(f'start time {start} ns ({(start - time.time_ns()) / 1e9:+.3f} s from now)')
+
+    def wake(self, now: int) -> None:
+        """One tick for every hosted agent: take, step, compute, publish."""
+        scheduled, self.next_tick_ns = self.next_tick_ns, next_tick_ns(now, self.next_tick_ns, self.dt_ns)
+        self.tick_lateness.add(now - scheduled)
+        if self.clock is None or not self.clock.finished:
+            started = take(self.start_sub)
+            if started is not None:
+                self._on_start(started[0])
+        for slot, subscription in enumerate(self.remote_subs):
+            taken = take_latest(subscription)
+            if taken is not None:
+                value, source_ns, received_ns = taken
+                self.remote_values[slot] = value
+                self.remote_heard_ns[slot] = received_ns
+                self.hop_latency.add(received_ns - source_ns)
+        clock = self.clock
+        if clock is not None and now >= clock.anchor_ns - self.dt_ns // 2 and not self.finished:
+            steps = clock.advance(now)
+            if steps:
+                self.x += self.u * (self.dt_s * steps)
+            if clock.finished:
+                self.finished = True
+            else:
+                self.u = self._control_inputs(now)
+                self.updates += 1
+        self._publish()
+        if now >= self.next_status_ns or (self.finished and not self.final_status_sent):
+            self.final_status_sent = self.finished
+            self.next_status_ns = now + STATUS_PERIOD_NS
+            self._publish_status(now)
+
+    def _control_inputs(self, now: int) -> np.ndarray:
+        m = len(self.agent_ids)
+        own = self.x if self.protocol is not Protocol.FTRC else self.g(self.x)
+        self.values[:m] = own
+        stale = (now - self.remote_heard_ns) > self.stale_ns
+        self.stale_values += int(stale.sum())
+        received = self.values[self.table]
+        self.dropped_non_finite += int((~np.isfinite(received) & (self.table != self.nan_slot)).sum())
+        if stale.any():
+            stale_slots = np.flatnonzero(stale) + m
+            received[np.isin(self.table, stale_slots)] = np.nan
+        return control_inputs_vectorized(self.protocol, np.asarray(own, dtype=np.float64), received, self.f,
+                                         self.alpha, overwrite_received=True)
+
+    def _publish(self) -> None:
+        g_values = self.g(self.x) if self.protocol is Protocol.FTRC else self.x
+        msg = self.msg
+        for publisher, value in zip(self.g_pubs, g_values.tolist(), strict=True):
+            msg.data = value
+            publisher.publish(msg)
+        for publisher, value in zip(self.state_pubs, self.x.tolist(), strict=True):
+            msg.data = value
+            publisher.publish(msg)
+
+    def _publish_status(self, now: int) -> None:
+        elapsed_s = 0.0
+        if self.start_ns is not None and now > self.start_ns:
+            elapsed_s = min(now - self.start_ns, self.total_steps * self.dt_ns) / 1e9
+        clock = self.clock
+        heard = {t for t, h in zip(self.remote_topics, self.remote_heard_ns.tolist(), strict=True) if h}
+        fields: dict[str, object] = {}
+        if self.finished:
+            fields = {'hop_latency': self.hop_latency.to_sparse(), 'tick_lateness': self.tick_lateness.to_sparse()}
+        for index, agent in enumerate(self.agent_ids):
+            missing = [t for t in self.in_topics_of[index] if t in self.remote_topics and t not in heard]
+            self.status_pubs[index].publish(String(data=status_json(
+                role='agent', agent=agent, host=self.get_name(), run=self.run_id, ready=not missing,
+                missing=missing, started=self.start_ns is not None and now >= self.start_ns,
+                finished=self.finished, x=float(self.x[index]), updates=self.updates, elapsed_s=elapsed_s,
+                achieved_rate_hz=self.updates / elapsed_s if elapsed_s > 0 else 0.0,
+                late_tick_fraction=clock.late_fraction if clock is not None else 0.0,
+                dropped_non_finite=self.dropped_non_finite, stale_values=self.stale_values,
+                hop_latency_ms=self.hop_latency.summary(), loop='paced', read_mode='tick',
+                # The host's histograms travel once, with its first agent.
+                **(fields if index == 0 else {}),
+            )))
 
 
 def main(args: list[str] | None = None) -> int:
-    argv = sys.argv if args is None else args
-    parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument('--agents', required=True, help='comma-separated agent ids hosted by this process')
-    options = parser.parse_args(remove_ros_args(argv)[1:])
-    try:
-        agents = [int(a) for a in options.agents.split(',') if a]
-    except ValueError:
-        parser.error(f'--agents {options.agents!r}: expected comma-separated integers')
-    return spin_nodes(lambda: [AgentNode(topics.node_name(a)) for a in agents], argv)
+    """Entry point: ``python -m ftrc_agent.agent_host --ros-args -r __node:=... --params-file ...``."""
+    return run_nodes(lambda: [AgentHostNode()], sys.argv if args is None else args)
 
 
 if __name__ == '__main__':

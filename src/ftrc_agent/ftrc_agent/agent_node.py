@@ -1,10 +1,19 @@
 """The FTRC-P normal agent: one rclpy node, thin around ``ftrc_core``.
 
-Parameters in, core call, message out.  Callbacks only store the latest value
-of an in-edge and when it came; every tick of the control timer drops stale
-values, calls :func:`ftrc_core.protocol.control_input` (Algorithm 1 and
-eq. (3)), integrates ``x_i`` by forward Euler and publishes ``g(x_i)`` on
+Parameters in, core call, message out.  At every tick of the network's tick
+grid (``start + phase + k dt``, :mod:`ftrc_core.timing`) the agent takes the
+latest sample of each in-edge from the middleware, drops stale values, calls
+:func:`ftrc_core.protocol.control_input` (Algorithm 1 and eq. (3)),
+integrates ``x_i`` by forward Euler and publishes ``g(x_i)`` on
 ``/ftrc/agent_<i>/g`` and ``x_i`` on ``/ftrc/agent_<i>/state``.
+
+The default loop (``loop: paced``) sleeps until the next tick itself and
+serves the node's ROS services at 10 Hz: no executor wake-up, timer or
+callback per message.  ``loop: executor`` with ``read_mode: callback`` is the
+classic rclpy design (a timer and a callback per message), kept as the
+benchmarks' baseline.  The one-hop latency of every sample taken (DDS source
+timestamp to reception) and the lateness of every wake-up are kept in
+histograms and reported in the final status.
 
 Before the common start time (``/ftrc/start``) the agent holds its initial
 state and publishes it, so that its out-neighbours can report discovery.
@@ -30,8 +39,19 @@ from std_msgs.msg import Float64, Header, String
 from ftrc_core import topics
 from ftrc_core.gfunctions import PAPER_COEFFICIENTS, make_g
 from ftrc_core.protocol import Protocol, control_input
+from ftrc_core.timing import LatencyHistogram, StepClock, next_tick_ns
 
-from .ros_common import START_QOS, STATUS_QOS, VALUE_PUB_QOS, VALUE_SUB_QOS, declare, spin_nodes, status_json
+from .ros_common import (
+    START_QOS,
+    STATUS_QOS,
+    VALUE_PUB_QOS,
+    VALUE_SUB_QOS,
+    declare,
+    run_nodes,
+    status_json,
+    take,
+    take_latest,
+)
 
 PARAMETERS = (
     ('agent_id', 1, 'this agent\'s id i (1-based, as in the paper)'),
@@ -44,11 +64,16 @@ PARAMETERS = (
     ('duration_s', 10.0, 'integrate for this long after the start time, then hold [s]'),
     ('initial_state', 0.0, 'x_i(0)'),
     ('stale_after_s', 0.5, 'an in-edge not heard for this long counts as silent [s]'),
+    ('tick_phase', 0.0, "this node's offset on the network's tick grid, as a fraction of the period [0, 1)"),
+    ('loop', 'paced', 'paced: sleep to each tick, no executor in the control path; executor: an rclpy timer'),
     ('read_mode', 'tick', 'tick: take the latest value of each in-edge at the control tick (no Python per '
-     'message, a flood cannot starve the loop); callback: a callback per message'),
+     'message, a flood cannot starve the loop); callback: a callback per message (needs loop: executor)'),
     ('max_catch_up_steps', 1, 'most Euler steps taken in one tick after missed periods (1: a stalled agent '
      'slows down instead of applying its stale input for the whole stall)'),
 )
+
+#: Status messages are published this often [ns].
+STATUS_PERIOD_NS = 500_000_000
 
 
 class AgentNode(Node):
@@ -68,43 +93,54 @@ class AgentNode(Node):
         self.total_steps = int(round(float(p['duration_s']) / self.dt_s))
         self.stale_ns = int(1e9 * float(p['stale_after_s']))
         self.max_catch_up = max(1, int(p['max_catch_up_steps']))
+        self.phase_ns = int(float(p['tick_phase']) % 1.0 * self.dt_ns)
+        self.loop = str(p['loop'])
+        self.read_mode = str(p['read_mode'])
+        if self.loop not in ('paced', 'executor'):
+            raise ValueError(f"agent {self.agent_id}: loop must be 'paced' or 'executor', got {self.loop!r}")
+        if self.read_mode not in ('tick', 'callback'):
+            raise ValueError(f"agent {self.agent_id}: read_mode must be 'tick' or 'callback', got {self.read_mode!r}")
+        if self.read_mode == 'callback' and self.loop == 'paced':
+            raise ValueError(f'agent {self.agent_id}: read_mode callback needs loop executor (a paced loop '
+                             'dispatches no callbacks)')
         self.x = float(p['initial_state'])
         self.u = 0.0
 
         self.latest = [math.nan] * len(self.in_topics)
         self.heard_ns = [0] * len(self.in_topics)
         self.start_ns: int | None = None
-        self.anchor_ns: int | None = None
-        self.last_step = 0
+        self.clock: StepClock | None = None
         self.updates = 0
-        self.missed_periods = 0
         self.dropped_non_finite = 0
         self.stale_values = 0
         self.finished = False
         self.run_id = ''
+        self.hop_latency = LatencyHistogram()
+        self.tick_lateness = LatencyHistogram()
+        self.next_tick_ns = next_tick_ns(time.time_ns(), self.phase_ns, self.dt_ns)
+        self.next_status_ns = 0
 
         self.g_pub = self.create_publisher(Float64, topics.g_topic(self.agent_id), VALUE_PUB_QOS)
         self.state_pub = self.create_publisher(Float64, topics.state_topic(self.agent_id), VALUE_PUB_QOS)
         self.status_pub = self.create_publisher(String, topics.status_topic(self.agent_id), STATUS_QOS)
-        self.read_mode = str(p['read_mode'])
-        if self.read_mode not in ('tick', 'callback'):
-            raise ValueError(f"agent {self.agent_id}: read_mode must be 'tick' or 'callback', got {self.read_mode!r}")
         # In tick mode the in-edge subscriptions live on an inbox node that no executor spins:
         # DDS keeps the latest sample of each (KEEP_LAST 1) and the tick takes it, so the
         # messages in between cost no Python at all.
-        self.inbox = (rclpy.create_node(f'{node_name}_inbox', namespace=namespace, context=self.context)
+        self.inbox = (rclpy.create_node(f'{node_name}_inbox', namespace=namespace, context=self.context,
+                                        start_parameter_services=False, enable_rosout=False)
                       if self.read_mode == 'tick' else self)
         self.subscriptions_by_slot = [
             self.inbox.create_subscription(Float64, topic, partial(self._on_value, slot), VALUE_SUB_QOS)
             for slot, topic in enumerate(self.in_topics)
         ]
-        self.start_sub = self.create_subscription(Header, topics.START_TOPIC, self._on_start, START_QOS)
+        starter = self.inbox if self.loop == 'paced' else self
+        self.start_sub = starter.create_subscription(Header, topics.START_TOPIC, self._on_start, START_QOS)
         self.g_msg = Float64()
         self.state_msg = Float64()
-        self.timer = self.create_timer(self.dt_s, self._on_tick)
-        self.status_timer = self.create_timer(0.5, self._publish_status)
+        if self.loop == 'executor':
+            self.timer = self.create_timer(self.dt_s, lambda: self.wake(time.time_ns()))
 
-    # Callbacks: store, nothing else.
+    # Callbacks (callback read mode, executor loop): store, nothing else.
     def _on_value(self, slot: int, msg: Float64) -> None:
         self.latest[slot] = msg.data
         self.heard_ns[slot] = time.time_ns()
@@ -114,48 +150,57 @@ class AgentNode(Node):
         if self.start_ns != start:
             self.start_ns = start
             self.run_id = msg.frame_id
+            anchor = start + self.phase_ns
+            self.clock = StepClock(dt_ns=self.dt_ns, total_steps=self.total_steps, anchor_ns=anchor,
+                                   max_catch_up=self.max_catch_up)
+            self.next_tick_ns = next_tick_ns(time.time_ns(), anchor, self.dt_ns)
             self.get_logger().info(f'start time {start} ns ({(start - time.time_ns()) / 1e9:+.3f} s from now)')
 
     def _take_latest(self) -> None:
         """Tick mode: the newest sample of each in-edge, straight from the middleware."""
         for slot, subscription in enumerate(self.subscriptions_by_slot):
-            with subscription.handle:
-                taken = subscription.handle.take_message(subscription.msg_type, subscription.raw)
+            taken = take_latest(subscription)
             if taken is not None:
-                self.latest[slot] = taken[0].data
-                self.heard_ns[slot] = taken[1].get('received_timestamp') or time.time_ns()
+                value, source_ns, received_ns = taken
+                self.latest[slot] = value
+                self.heard_ns[slot] = received_ns
+                self.hop_latency.add(received_ns - source_ns)
 
     def close(self) -> None:
         """Destroy the inbox node (tick mode)."""
         if self.inbox is not self:
             self.inbox.destroy_node()
 
-    def _on_tick(self) -> None:
+    def next_wakeup_ns(self) -> int:
+        """When the paced loop must call :meth:`wake` next [ns, system clock]."""
+        return self.next_tick_ns
+
+    def wake(self, now: int) -> None:
+        """One control tick: take, step, compute, publish."""
+        scheduled, self.next_tick_ns = self.next_tick_ns, next_tick_ns(now, self.next_tick_ns, self.dt_ns)
+        if self.loop == 'paced':
+            if self.start_ns is None or self.clock is None or not self.clock.finished:
+                taken = take(self.start_sub)
+                if taken is not None:
+                    self._on_start(taken[0])
+            self.tick_lateness.add(now - scheduled)
         if self.inbox is not self:
             self._take_latest()
-        now = time.time_ns()
-        if self.start_ns is not None and now >= self.start_ns and not self.finished:
-            if self.anchor_ns is None:
-                # Step k is due at anchor + k dt: the timer's own phase, so timer jitter below
-                # dt/2 never looks like a missed period.
-                self.anchor_ns = now
-            step = min((now - self.anchor_ns + self.dt_ns // 2) // self.dt_ns, self.total_steps)
-            steps = step - self.last_step
-            if steps > 0:
-                # Forward Euler with the input computed at the last update.  Periods missed
-                # because the process was starved are counted, and integrated only up to
-                # max_catch_up_steps: applying a stale input for a whole stall would throw the
-                # agent alpha * stall in a direction chosen on old data.
-                self.x += self.u * self.dt_s * min(steps, self.max_catch_up)
-                self.missed_periods += steps - 1
-                self.last_step = step
-            if step >= self.total_steps:
+        clock = self.clock
+        if clock is not None and now >= clock.anchor_ns - self.dt_ns // 2 and not self.finished:
+            steps = clock.advance(now)
+            if steps:
+                self.x += self.u * self.dt_s * steps
+            if clock.finished:
                 self.finished = True
-                self._publish_status()
+                self._publish_status(now)
             else:
                 self.u = self._control_input(now)
                 self.updates += 1
         self._publish(self.x)
+        if now >= self.next_status_ns:
+            self.next_status_ns = now + STATUS_PERIOD_NS
+            self._publish_status(now)
 
     def _control_input(self, now: int) -> float:
         received = [value if now - heard <= self.stale_ns else math.nan
@@ -176,26 +221,30 @@ class AgentNode(Node):
         self.g_pub.publish(self.g_msg)
         self.state_pub.publish(self.state_msg)
 
-    def _publish_status(self) -> None:
-        now = time.time_ns()
+    def _publish_status(self, now: int) -> None:
         missing = [t for t, heard in zip(self.in_topics, self.heard_ns, strict=True) if heard == 0]
         elapsed_s = 0.0
         if self.start_ns is not None and now > self.start_ns:
             elapsed_s = min(now - self.start_ns, self.total_steps * self.dt_ns) / 1e9
-        periods = max(self.last_step, 1)
+        clock = self.clock
+        fields: dict[str, object] = {}
+        if self.finished:
+            # The histograms once, at the end: the runner merges them into the run's figures.
+            fields = {'hop_latency': self.hop_latency.to_sparse(), 'tick_lateness': self.tick_lateness.to_sparse()}
         self.status_pub.publish(String(data=status_json(
             role='agent', agent=self.agent_id, run=self.run_id, ready=not missing, missing=missing,
             started=self.start_ns is not None and now >= self.start_ns, finished=self.finished,
             x=self.x, updates=self.updates, elapsed_s=elapsed_s,
             achieved_rate_hz=self.updates / elapsed_s if elapsed_s > 0 else 0.0,
-            late_tick_fraction=self.missed_periods / periods if self.last_step else 0.0,
+            late_tick_fraction=clock.late_fraction if clock is not None else 0.0,
             dropped_non_finite=self.dropped_non_finite, stale_values=self.stale_values,
+            hop_latency_ms=self.hop_latency.summary(), loop=self.loop, read_mode=self.read_mode, **fields,
         )))
 
 
 def main(args: list[str] | None = None) -> int:
     """Entry point: ``python -m ftrc_agent.agent_node --ros-args ...``."""
-    return spin_nodes(lambda: [AgentNode()], sys.argv if args is None else args)
+    return run_nodes(lambda: [AgentNode()], sys.argv if args is None else args)
 
 
 if __name__ == '__main__':

@@ -19,8 +19,9 @@ from __future__ import annotations
 
 import json
 import os
+import time
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import Any, Protocol
 
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
@@ -83,9 +84,79 @@ def make_executor(kind: str = 'events') -> Any:
     return EventsExecutor()
 
 
+class PacedNode(Protocol):
+    """A node that runs its own clock: the paced loop calls ``wake`` at ``next_wakeup_ns``."""
+
+    loop: str
+
+    def next_wakeup_ns(self) -> int: ...
+
+    def wake(self, now: int) -> None: ...
+
+
+#: The paced loop serves the executor (parameter services, callbacks) this often [ns].
+SERVICE_PERIOD_NS = 100_000_000
+
+
+def take(subscription: Any) -> tuple[Any, dict[str, int]] | None:
+    """The oldest unread sample of ``subscription`` and its DDS message info, or None.
+
+    With ``KEEP_LAST 1`` that is the newest sample; no executor or callback is involved.
+    """
+    with subscription.handle:
+        return subscription.handle.take_message(subscription.msg_type, subscription.raw)
+
+
+def take_latest(subscription: Any) -> tuple[float, int, int] | None:
+    """``(value, source_ns, received_ns)`` of a Float64 subscription's newest unread sample.
+
+    ``source_ns`` is the publisher's DDS source timestamp and ``received_ns`` the
+    reception time, both on the system clock: their difference is the one-hop latency.
+    """
+    taken = take(subscription)
+    if taken is None:
+        return None
+    msg, info = taken
+    received = info.get('received_timestamp') or time.time_ns()
+    return msg.data, info.get('source_timestamp') or received, received
+
+
+def spin_paced(nodes: Sequence[PacedNode], executor: Any, context: Any) -> None:
+    """Sleep to each node's next tick and wake it; serve the executor at 10 Hz in between.
+
+    No timer, no wake-up of the executor per tick: an EventsExecutor ``spin_once``
+    costs about 85 us even when nothing is pending (docs/benchmarks.md), which is
+    1.7 % of a core at 200 Hz for nothing.
+    """
+    next_service = 0
+    while context.ok():
+        now = time.time_ns()
+        if now >= next_service:
+            executor.spin_once(timeout_sec=0)
+            next_service = now + SERVICE_PERIOD_NS
+            now = time.time_ns()
+        due = min(node.next_wakeup_ns() for node in nodes)
+        delay = min(due, next_service) - now
+        if delay > 0:
+            time.sleep(delay / 1e9)
+            now = time.time_ns()
+        for node in nodes:
+            if node.next_wakeup_ns() <= now and context.ok():
+                node.wake(now)
+
+
+def run_nodes(make_nodes: Callable[[], Sequence[Any]], args: Sequence[str] | None) -> int:
+    """``main()`` of a node process: the paced loop when every node asks for it, else the executor."""
+    return spin_nodes(make_nodes, args, paced=True)
+
+
 def spin_nodes(make_nodes: Callable[[], Sequence[Node]], args: Sequence[str] | None, *,
-               executor_kind: str | None = None) -> int:
-    """``main()`` body in the demo_nodes_py shape, for one or several nodes in one process."""
+               executor_kind: str | None = None, paced: bool = False) -> int:
+    """``main()`` body in the demo_nodes_py shape, for one or several nodes in one process.
+
+    With ``paced`` and nodes that all have ``loop == 'paced'``, :func:`spin_paced`
+    drives them; otherwise the executor does.
+    """
     import rclpy
     from rclpy.executors import ExternalShutdownException
 
@@ -99,10 +170,16 @@ def spin_nodes(make_nodes: Callable[[], Sequence[Node]], args: Sequence[str] | N
         # EventsExecutor.spin() of the Jazzy wheels (rclpy 7.1.x) busy-loops at 100% CPU and
         # dispatches nothing; spin_once() works (tests/test_ros_nodes.py checks the rate).
         context = rclpy.get_default_context()
+        if paced and nodes and all(getattr(node, 'loop', None) == 'paced' for node in nodes):
+            spin_paced(nodes, executor, context)  # type: ignore[arg-type]
         while context.ok():
             executor.spin_once(timeout_sec=0.25)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:
+        # Publishing races a shutdown by signal: that is an ordinary end, anything else is not.
+        if rclpy.get_default_context().ok():
+            raise
     finally:
         for node in nodes:
             close = getattr(node, 'close', None)

@@ -9,6 +9,7 @@ file and starts the node with ``--ros-args --params-file``.
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 from . import topics
@@ -68,8 +69,45 @@ def in_edge_topics(scenario: Scenario, agent: int) -> tuple[str, ...]:
     return tuple(out)
 
 
+def agent_groups(scenario: Scenario, per_host: int) -> list[tuple[int, ...]]:
+    """The normal agents in hosts of ``per_host`` (``--nodes-per-process``), in id order.
+
+    >>> from ftrc_core.scenario import parse_scenario
+    >>> s = parse_scenario({'version': 1, 'n': 5, 'graph': {'type': 'complete'}, 'f': 0, 'alpha': 1.0,
+    ...                     'g': 'identity', 'rate_hz': 10, 'duration_s': 1.0, 'initial_states': [0, 1, 2, 3, 4]})
+    >>> agent_groups(s, 2)
+    [(1, 2), (3, 4), (5,)]
+    """
+    normal = list(scenario.normal_ids)
+    return [tuple(normal[first:first + per_host]) for first in range(0, len(normal), per_host)]
+
+
+def host_name(group: Sequence[int]) -> str:
+    """ROS node name of the host of ``group``: ``agents_<first>_<last>``."""
+    return f'agents_{group[0]}_{group[-1]}'
+
+
+def host_plan(name: str, agent_plans: Sequence[NodePlan]) -> NodePlan:
+    """One ``agent_host`` node for the given agents' plans (all of one scenario)."""
+    first = agent_plans[0].parameters
+    in_topics = [t for plan in agent_plans for t in plan.parameters['in_topics'] if t]  # type: ignore[attr-defined]
+    params: dict[str, object] = {
+        'agent_ids': [plan.agent for plan in agent_plans],
+        'in_topics': in_topics or [''],
+        'in_counts': [len([t for t in plan.parameters['in_topics'] if t])  # type: ignore[attr-defined]
+                      for plan in agent_plans],
+        'initial_states': [float(plan.parameters['initial_state']) for plan in agent_plans],  # type: ignore[arg-type]
+        **{key: first[key] for key in ('f', 'alpha', 'g_coefficients', 'protocol', 'rate_hz', 'duration_s',
+                                       'stale_after_s', 'tick_phase')},
+    }
+    publishes = tuple(t for plan in agent_plans for t in plan.publishes)
+    subscribes = tuple(sorted({t for plan in agent_plans for t in plan.subscribes}))
+    return NodePlan(role='agent_host', agent=agent_plans[0].agent, name=name, parameters=params,
+                    publishes=publishes, subscribes=subscribes)
+
+
 def plan_network(scenario: Scenario, *, stale_after_s: float = 0.5, monitor_rate_hz: float | None = None,
-                 bag_path: str = '', scenario_yaml: str | None = None) -> list[NodePlan]:
+                 bag_path: str = '', scenario_yaml: str | None = None, nodes_per_process: int = 1) -> list[NodePlan]:
     """Every node of the live network with its parameters.
 
     Parameters
@@ -84,6 +122,10 @@ def plan_network(scenario: Scenario, *, stale_after_s: float = 0.5, monitor_rate
         Folder the monitor records the bag into ('' for no bag).
     scenario_yaml
         The scenario text stored in the bag's metadata (default: the scenario as loaded).
+    nodes_per_process
+        With more than 1, the agents run in :func:`host_plan` nodes of this many
+        (:func:`agent_groups`); the plans are still one per agent, and the
+        monitor expects the hosts' names on the agents' topics.
     """
     coefficients = [float(c) for c in scenario.g.coefficients]
     plans: list[NodePlan] = []
@@ -97,6 +139,8 @@ def plan_network(scenario: Scenario, *, stale_after_s: float = 0.5, monitor_rate
             'duration_s': float(scenario.duration_s),
             'g_coefficients': coefficients,
             'initial_state': float(scenario.initial_states[agent - 1]),
+            # Nodes spread evenly over a control period (ftrc_core.timing.phase_offset_ns).
+            'tick_phase': (agent - 1) / scenario.n,
         }
         if agent not in adversary_ids:
             params = {
@@ -145,7 +189,8 @@ def plan_network(scenario: Scenario, *, stale_after_s: float = 0.5, monitor_rate
         'initial_states': [float(v) for v in scenario.initial_states],
         'alpha': float(scenario.alpha),
         'epsilon': float(scenario.epsilon),
-        'rate_hz': float(monitor_rate_hz or scenario.rate_hz),
+        # V, M, m at the control rate up to 100 Hz (10 ms resolution of the consensus time).
+        'rate_hz': float(monitor_rate_hz or min(scenario.rate_hz, 100.0)),
         'control_rate_hz': float(scenario.rate_hz),
         'duration_s': float(scenario.duration_s),
         'record_topics': record,
@@ -157,9 +202,12 @@ def plan_network(scenario: Scenario, *, stale_after_s: float = 0.5, monitor_rate
     monitor_topics = (topics.MONITOR_V_TOPIC, topics.MONITOR_MAX_TOPIC, topics.MONITOR_MIN_TOPIC,
                       topics.MONITOR_STATUS_TOPIC)
     expected: dict[str, list[str]] = {topics.START_TOPIC: [RUNNER_NODE]}
+    host_of = {agent: host_name(group) for group in agent_groups(scenario, nodes_per_process)
+               for agent in group} if nodes_per_process > 1 else {}
     for plan in plans:
         for topic in plan.publishes:
-            expected.setdefault(topic, []).append(plan.name)
+            expected.setdefault(topic, []).append(host_of.get(plan.agent, plan.name)
+                                                  if plan.role == 'agent' else plan.name)
     for topic in monitor_topics:
         expected[topic] = ['monitor']
     monitor_params['expected_publishers_json'] = json.dumps(expected, sort_keys=True)

@@ -1,13 +1,18 @@
 """The monitor: V, M, m over the normal agents, live FTRC checks, and the rosbag2 recording.
 
 It knows the normal set from its parameters (made from the scenario),
-records every ``/ftrc`` topic of the scenario as received (serialized bytes),
+records every ``/ftrc`` topic of the scenario as received (serialized bytes,
+stamped with their DDS reception time),
 computes ``M``, ``m`` and ``V = M - m`` at a fixed rate from the latest
 ``/state`` of each normal agent and publishes them on ``/ftrc/monitor/{v,max,min}``.
 It watches condition (i) (every normal state in ``[m(0), M(0)]``) and the
 consensus time (``V <= epsilon`` to the end) live, and at the end of the run
 writes its verdict, computed by :mod:`ftrc_core.analysis`, to
 ``summary_path`` and to ``/ftrc/monitor/status``.
+
+Like the agents it runs a paced loop (``loop: paced``): at each of its ticks
+it takes every sample that arrived since the last one, straight from the
+middleware, instead of a callback per message.
 
 Run by hand::
 
@@ -24,11 +29,13 @@ from functools import partial
 from pathlib import Path
 
 import numpy as np
+import rclpy
 from rclpy.node import Node
 from rclpy.serialization import serialize_message
 from std_msgs.msg import Float64, Header, String
 
-from ftrc_agent.ros_common import RECORD_QOS, START_QOS, STATUS_QOS, declare, spin_nodes, status_json
+from ftrc_agent.ros_common import RECORD_QOS, START_QOS, STATUS_QOS, declare, run_nodes, status_json, take
+from ftrc_core.timing import next_tick_ns
 from ftrc_core import topics
 from ftrc_core.analysis import verdict_from_extremes
 
@@ -51,7 +58,11 @@ PARAMETERS = (
     ('stale_after_s', 0.5, 'an agent whose state is not heard for this long is reported silent [s]'),
     ('flush_period_s', 0.5, 'the bag is pushed to disk this often [s]'),
     ('expected_publishers_json', '{}', 'JSON map topic -> node names allowed to publish on it (intruder check)'),
+    ('loop', 'paced', 'paced: take what arrived at each tick; executor: a callback per message'),
 )
+
+#: Status messages are published this often [ns].
+STATUS_PERIOD_NS = 500_000_000
 
 
 def msgtype_of(topic: str) -> str:
@@ -103,13 +114,21 @@ class MonitorNode(Node):
         self.latest_state: list[bytes | None] = [None] * len(self.normal_ids)
         self.heard_ns = np.zeros(len(self.normal_ids), dtype=np.int64)
         self.heard_topics: set[str] = set()
+        self.loop = str(p['loop'])
+        if self.loop not in ('paced', 'executor'):
+            raise ValueError(f"monitor: loop must be 'paced' or 'executor', got {self.loop!r}")
+        # Paced: the subscriptions live on an inbox node nobody spins; the tick takes from them.
+        self.inbox = (rclpy.create_node(f'{node_name}_inbox', namespace=namespace, context=self.context,
+                                        start_parameter_services=False, enable_rosout=False)
+                      if self.loop == 'paced' else self)
         self.record_subs = []
         for topic in self.record_topics:
             msg_class = {topics.FLOAT64: Float64, topics.STRING: String, topics.HEADER: Header}[msgtype_of(topic)]
             qos = START_QOS if topic == topics.START_TOPIC else RECORD_QOS
             self.record_subs.append(
-                self.create_subscription(msg_class, topic, partial(self._on_raw, topic), qos, raw=True))
-        self.start_sub = self.create_subscription(Header, topics.START_TOPIC, self._on_start, START_QOS)
+                (topic, self.inbox.create_subscription(msg_class, topic, partial(self._on_raw, topic), qos,
+                                                       raw=True)))
+        self.start_sub = self.inbox.create_subscription(Header, topics.START_TOPIC, self._on_start, START_QOS)
         self.v_pub = self.create_publisher(Float64, topics.MONITOR_V_TOPIC, STATUS_QOS)
         self.max_pub = self.create_publisher(Float64, topics.MONITOR_MAX_TOPIC, STATUS_QOS)
         self.min_pub = self.create_publisher(Float64, topics.MONITOR_MIN_TOPIC, STATUS_QOS)
@@ -124,13 +143,41 @@ class MonitorNode(Node):
         self.consensus_since: float | None = None
         self.finished = False
         self.verdict: dict[str, object] | None = None
-        self.timer = self.create_timer(1.0 / float(p['rate_hz']), self._on_tick)
-        self.flush_timer = self.create_timer(float(p['flush_period_s']), self._flush)
-        self.status_timer = self.create_timer(0.5, self._publish_status)
+        self.period_ns = int(round(1e9 / float(p['rate_hz'])))
+        self.flush_period_ns = int(1e9 * float(p['flush_period_s']))
+        self.next_tick_ns = next_tick_ns(time.time_ns(), 0, self.period_ns)
+        self.next_flush_ns = 0
+        self.next_status_ns = 0
+        if self.loop == 'executor':
+            self.timer = self.create_timer(1.0 / float(p['rate_hz']), self._on_tick)
+            self.flush_timer = self.create_timer(float(p['flush_period_s']), self._flush)
+            self.status_timer = self.create_timer(0.5, self._publish_status)
 
-    # Callbacks: store, nothing else.
-    def _on_raw(self, topic: str, data: bytes) -> None:
-        now = time.time_ns()
+    def next_wakeup_ns(self) -> int:
+        """When the paced loop must call :meth:`wake` next [ns, system clock]."""
+        return self.next_tick_ns
+
+    def wake(self, now: int) -> None:
+        """Paced loop: take what arrived, then V, the bag and the status when due."""
+        self.next_tick_ns = next_tick_ns(now, self.next_tick_ns, self.period_ns)
+        started = take(self.start_sub)
+        if started is not None:
+            self._on_start(started[0])
+        for topic, subscription in self.record_subs:
+            while (taken := take(subscription)) is not None:
+                data, info = taken
+                self._on_raw(topic, data, info.get('received_timestamp') or now)
+        self._on_tick()
+        if now >= self.next_flush_ns:
+            self.next_flush_ns = now + self.flush_period_ns
+            self._flush()
+        if now >= self.next_status_ns:
+            self.next_status_ns = now + STATUS_PERIOD_NS
+            self._publish_status()
+
+    # Callbacks (executor loop) and the paced takes: store, nothing else.
+    def _on_raw(self, topic: str, data: bytes, received_ns: int | None = None) -> None:
+        now = time.time_ns() if received_ns is None else received_ns
         self.pending.append((topic, now, data))
         self.heard_topics.add(topic)
         parsed = topics.parse_agent_topic(topic)
@@ -280,11 +327,13 @@ class MonitorNode(Node):
         self._flush()
         if self.recorder is not None:
             self.recorder.close()
+        if self.inbox is not self:
+            self.inbox.destroy_node()
 
 
 def main(args: list[str] | None = None) -> int:
     """Entry point: ``python -m ftrc_monitor.monitor_node --ros-args ...``."""
-    return spin_nodes(lambda: [MonitorNode()], sys.argv if args is None else args)
+    return run_nodes(lambda: [MonitorNode()], sys.argv if args is None else args)
 
 
 if __name__ == '__main__':

@@ -1,0 +1,185 @@
+"""Control-loop timing: the tick grid, step counting, and latency histograms.
+
+Pure and ROS-free.  The live agent nodes sleep until the next tick of a
+grid shared by the whole network (``start + phase + k dt``), count the Euler
+steps due at each wake-up with :class:`StepClock`, and summarize the delays
+they see with :class:`LatencyHistogram`; the runner merges the agents'
+histograms into the run's figures.  All times are integer nanoseconds.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+
+#: Width of one histogram bin [ns] (10 us).
+BIN_NS = 10_000
+#: Bins 0 .. MAX_BINS-1 cover [0, 100 ms); later values land in the last bin.
+MAX_BINS = 10_000
+
+
+@dataclass(slots=True)
+class LatencyHistogram:
+    """Delays [ns] in 10 us bins up to 100 ms: exact counts, quantiles within one bin.
+
+    Examples
+    --------
+    >>> h = LatencyHistogram()
+    >>> for delay_ns in [120_000, 130_000, 480_000, 2_500_000]:
+    ...     h.add(delay_ns)
+    >>> h.count, round(h.quantile_ms(0.5), 2), round(h.quantile_ms(1.0), 2)
+    (4, 0.14, 2.51)
+    >>> merged = LatencyHistogram.from_sparse(h.to_sparse())
+    >>> merged.merge(h); merged.count
+    8
+    """
+
+    counts: dict[int, int] = field(default_factory=dict)
+    count: int = 0
+    negative: int = 0
+    max_ns: int = 0
+
+    def add(self, delay_ns: int) -> None:
+        """Count one delay; a negative one (clocks disagree) counts in bin 0 and in ``negative``."""
+        if delay_ns < 0:
+            self.negative += 1
+            delay_ns = 0
+        index = delay_ns // BIN_NS
+        if index >= MAX_BINS:
+            index = MAX_BINS - 1
+        self.counts[index] = self.counts.get(index, 0) + 1
+        self.count += 1
+        if delay_ns > self.max_ns:
+            self.max_ns = delay_ns
+
+    def merge(self, other: LatencyHistogram) -> None:
+        """Add another histogram's counts to this one."""
+        for index, n in other.counts.items():
+            self.counts[index] = self.counts.get(index, 0) + n
+        self.count += other.count
+        self.negative += other.negative
+        self.max_ns = max(self.max_ns, other.max_ns)
+
+    def quantile_ms(self, q: float) -> float | None:
+        """The ``q``-quantile [ms], as the upper edge of its bin (None when empty)."""
+        if self.count == 0:
+            return None
+        rank = max(1, int(-(-q * self.count // 1)))  # ceil(q * count), at least 1
+        seen = 0
+        for index in sorted(self.counts):
+            seen += self.counts[index]
+            if seen >= rank:
+                return (index + 1) * BIN_NS / 1e6
+        return MAX_BINS * BIN_NS / 1e6
+
+    def fraction_within(self, limit_ns: int) -> float | None:
+        """Share of delays below ``limit_ns`` (bin resolution; None when empty)."""
+        if self.count == 0:
+            return None
+        below = sum(n for index, n in self.counts.items() if (index + 1) * BIN_NS <= limit_ns)
+        return below / self.count
+
+    def summary(self) -> dict[str, float | int | None]:
+        """p50, p99, max [ms] and the sample count, for status messages and summaries."""
+        return {'samples': self.count, 'p50_ms': self.quantile_ms(0.5), 'p99_ms': self.quantile_ms(0.99),
+                'max_ms': self.max_ns / 1e6 if self.count else None}
+
+    def to_sparse(self) -> dict[str, object]:
+        """JSON-ready form: ``{"bin_ns": 10000, "bins": [[index, count], ...], ...}``."""
+        return {'bin_ns': BIN_NS, 'bins': [[i, n] for i, n in sorted(self.counts.items())],
+                'negative': self.negative, 'max_ns': self.max_ns}
+
+    @classmethod
+    def from_sparse(cls, data: Mapping[str, object]) -> LatencyHistogram:
+        """Inverse of :meth:`to_sparse`; refuses another bin width."""
+        if data.get('bin_ns') != BIN_NS:
+            raise ValueError(f'latency histogram with bin_ns {data.get("bin_ns")!r}, expected {BIN_NS}')
+        histogram = cls()
+        for index, n in data.get('bins', []):  # type: ignore[union-attr]
+            histogram.counts[int(index)] = histogram.counts.get(int(index), 0) + int(n)
+            histogram.count += int(n)
+        histogram.negative = int(data.get('negative', 0))  # type: ignore[arg-type]
+        histogram.max_ns = int(data.get('max_ns', 0))  # type: ignore[arg-type]
+        return histogram
+
+
+def merged(histograms: Iterable[Mapping[str, object]]) -> LatencyHistogram:
+    """One histogram from several :meth:`LatencyHistogram.to_sparse` forms."""
+    total = LatencyHistogram()
+    for data in histograms:
+        total.merge(LatencyHistogram.from_sparse(data))
+    return total
+
+
+def phase_offset_ns(index: int, count: int, period_ns: int) -> int:
+    """Offset of node ``index`` of ``count`` on the tick grid [ns]: spread evenly over a period.
+
+    Staggered phases keep the nodes of a small machine from all waking in the
+    same instant; with every node of a 2-core machine woken at once the last
+    one's messages queue behind the others (about 2 ms p99 one-hop latency at
+    200 Hz for 13 agents, against 0.4 ms staggered).
+
+    >>> [phase_offset_ns(i, 4, 1_000_000) for i in range(4)]
+    [0, 250000, 500000, 750000]
+    """
+    if count <= 0:
+        return 0
+    return (index % count) * period_ns // count
+
+
+def next_tick_ns(now_ns: int, anchor_ns: int, period_ns: int) -> int:
+    """The first grid time ``anchor + k period`` (any integer k) strictly after ``now_ns``.
+
+    >>> next_tick_ns(1_050, 1_000, 100), next_tick_ns(1_100, 1_000, 100), next_tick_ns(950, 1_000, 100)
+    (1100, 1200, 1000)
+    """
+    return anchor_ns + ((now_ns - anchor_ns) // period_ns + 1) * period_ns
+
+
+@dataclass(slots=True)
+class StepClock:
+    """Euler steps due at each wake-up of a control loop on the grid ``anchor + k dt``.
+
+    Step ``k`` is due at ``anchor + k dt``; a wake-up late by less than half
+    a period is on time.  Periods missed because the process was starved are
+    counted, and at most ``max_catch_up`` of them integrated: applying a
+    stale input for a whole stall would throw the agent ``alpha * stall`` in
+    a direction chosen on old data.
+
+    Examples
+    --------
+    >>> clock = StepClock(dt_ns=10, total_steps=5, anchor_ns=100)
+    >>> [clock.advance(t) for t in (100, 110, 121, 150)]
+    [0, 1, 1, 1]
+    >>> clock.step, clock.missed_periods, clock.finished
+    (5, 2, True)
+    """
+
+    dt_ns: int
+    total_steps: int
+    anchor_ns: int
+    max_catch_up: int = 1
+    step: int = 0
+    missed_periods: int = 0
+
+    @property
+    def finished(self) -> bool:
+        """All steps of the experiment taken."""
+        return self.step >= self.total_steps
+
+    def advance(self, now_ns: int) -> int:
+        """Steps to integrate now (0 before the anchor or when no new period began)."""
+        if now_ns < self.anchor_ns - self.dt_ns // 2:
+            return 0
+        due = min((now_ns - self.anchor_ns + self.dt_ns // 2) // self.dt_ns, self.total_steps)
+        steps = due - self.step
+        if steps <= 0:
+            return 0
+        self.missed_periods += steps - 1
+        self.step = due
+        return min(steps, self.max_catch_up)
+
+    @property
+    def late_fraction(self) -> float:
+        """Missed periods over periods elapsed (0.0 before the first step)."""
+        return self.missed_periods / self.step if self.step else 0.0
