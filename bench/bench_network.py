@@ -1,11 +1,30 @@
 #!/usr/bin/env python3
-"""Benchmark: the live network at 15, 30 and 60 agents, a process per node vs nodes per process.
+"""Benchmark: the live network, from the paper's 15 agents to the largest that converges.
 
-Runs scripts/run_network.py on the paper's set-up scaled to n agents (the
-directed 11-circulant, F = 2, adversaries 2 and 13, alpha = 10) and prints one
-JSON object per configuration with what its summary.json reports: achieved
-control rate and late-tick share per agent, CPU in cores and resident memory
-(measured from /proc over the experiment), discovery and consensus times.
+Each case runs scripts/run_network.py on the paper's set-up (scaled to n
+agents: the directed 11-circulant, F = 2, malicious adversaries 2 and 13,
+alpha = 10) and prints one JSON object with what its summary.json reports:
+the control rate and late ticks each agent achieved, the one-hop latency of
+the samples the agents took (DDS source timestamp to reception, merged
+histograms), CPU in cores and resident memory (from /proc over the
+experiment), discovery and consensus times.
+
+Cases (``--cases``, default all, in this order):
+
+* ``paper-200``: the paper's network, a process per node, 200 Hz;
+* ``paper-200-callback``: the same with ``--node-io callback`` (a timer and a
+  callback per message on the executor, the design before issue 6): the
+  baseline, measured in the same run;
+* ``paper-200-hosts``: the same in 2 agent hosts (``--nodes-per-process 7``);
+* ``paper-100``, ``paper-50``: a process per node at 100 and 50 Hz (what
+  ``make run`` can afford);
+* ``n60-200-hosts``: 60 agents in 2 hosts at 200 Hz, no bag;
+* ``n200-50-hosts``, ``n400-50-hosts``, ``n600-50-hosts``: 200, 400 and 600
+  agents in hosts of 50 at 50 Hz, no bag (the largest network that converges).
+
+Runs without a bag (``bag.record=false``) keep the monitor (V over every
+normal agent) but do not record: a Python recorder cannot take tens of
+thousands of messages per second on 2 cores, and the rows say so.
 """
 
 from __future__ import annotations
@@ -16,29 +35,67 @@ import statistics
 import subprocess
 import sys
 import tempfile
+from dataclasses import dataclass, field
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 
 
-def run(n: int, nodes_per_process: int, rate_hz: float | None, duration_s: float, domain: int) -> dict[str, object]:
+@dataclass(frozen=True)
+class Case:
+    """One configuration of the network benchmark."""
+
+    name: str
+    n: int
+    rate_hz: float
+    nodes_per_process: int = 1
+    duration_s: float = 5.0
+    bag: bool = True
+    extra: tuple[str, ...] = field(default=())
+
+    @property
+    def mode(self) -> str:
+        io = 'callback' if '--node-io' in self.extra else 'paced'
+        layout = 'process per node' if self.nodes_per_process == 1 else f'{self.nodes_per_process} agents per host'
+        return f"{layout}, {io}{'' if self.bag else ', no bag'}"
+
+
+CASES = (
+    Case('paper-200', 15, 200.0),
+    Case('paper-200-callback', 15, 200.0, extra=('--node-io', 'callback')),
+    Case('paper-200-hosts', 15, 200.0, nodes_per_process=7),
+    Case('paper-100', 15, 100.0),
+    Case('paper-50', 15, 50.0),
+    Case('n60-200-hosts', 60, 200.0, nodes_per_process=30, bag=False),
+    Case('n200-50-hosts', 200, 50.0, nodes_per_process=50, duration_s=8.0, bag=False),
+    Case('n400-50-hosts', 400, 50.0, nodes_per_process=50, duration_s=8.0, bag=False),
+    Case('n600-50-hosts', 600, 50.0, nodes_per_process=50, duration_s=8.0, bag=False),
+)
+
+
+def run(case: Case, domain: int) -> dict[str, object]:
     with tempfile.TemporaryDirectory(prefix='ftrc-bench-') as tmp:
         out = Path(tmp) / 'run'
         command = [sys.executable, str(REPO / 'scripts' / 'run_network.py'), '--quiet', '--out', str(out),
-                   '--domain-id', str(domain), '--set', f'n={n}', '--duration', str(duration_s),
-                   '--nodes-per-process', str(nodes_per_process), '--discovery-timeout', '120']
-        if rate_hz is not None:
-            command += ['--rate', str(rate_hz)]
-        completed = subprocess.run(command, capture_output=True, text=True, timeout=600, cwd=REPO)
-        row: dict[str, object] = {'benchmark': 'network', 'n': n, 'nodes_per_process': nodes_per_process,
-                                  'rate_hz': rate_hz, 'duration_s': duration_s, 'returncode': completed.returncode}
+                   '--domain-id', str(domain), '--duration', str(case.duration_s), '--rate', str(case.rate_hz),
+                   '--nodes-per-process', str(case.nodes_per_process), '--discovery-timeout', '120',
+                   *(['--set', f'n={case.n}'] if case.n != 15 else []),
+                   *([] if case.bag else ['--set', 'bag.record=false']), *case.extra]
+        row: dict[str, object] = {'benchmark': 'network', 'case': case.name, 'n': case.n, 'mode': case.mode,
+                                  'nodes_per_process': case.nodes_per_process, 'rate_hz': case.rate_hz,
+                                  'duration_s': case.duration_s, 'bag': case.bag}
+        try:
+            completed = subprocess.run(command, capture_output=True, text=True, timeout=420, cwd=REPO)
+        except subprocess.TimeoutExpired:
+            row['error'] = 'run_network.py did not finish within 420 s'
+            return row
+        row['returncode'] = completed.returncode
         summary_path = out / 'summary.json'
         if not summary_path.exists():
             errors = [line for line in completed.stderr.splitlines() if line.startswith('error:')]
             row['error'] = (errors or completed.stderr.strip().splitlines() or ['no summary'])[0][:160]
             return row
         summary = json.loads(summary_path.read_text())
-    row['rate_hz'] = summary['rate_hz']
     rates = [float(v) for v in summary['achieved_rate_hz'].values() if v is not None]
     lates = [float(v) for v in summary['late_tick_fraction'].values() if v is not None]
     resources = summary['resources']
@@ -50,28 +107,35 @@ def run(n: int, nodes_per_process: int, rate_hz: float | None, duration_s: float
         'rate_median_hz': statistics.median(rates) if rates else None,
         'late_max': max(lates) if lates else None,
         'late_median': statistics.median(lates) if lates else None,
+        'on_time_min': 1.0 - max(lates) if lates else None,
+        'hop_p50_ms': summary['hop_latency_ms']['p50_ms'],
+        'hop_p99_ms': summary['hop_latency_ms']['p99_ms'],
+        'hop_samples': summary['hop_latency_ms']['samples'],
+        'wake_p99_ms': summary['tick_lateness_ms']['p99_ms'],
         'cpu_cores': resources['cpu_cores_total'],
+        'cpu_cores_by_process': resources['cpu_cores_by_process'],
         'rss_total_mib': resources['rss_mib_total'],
         'rss_per_agent_process_mib': statistics.median(agent_rss) if agent_rss else None,
         'discovery_s': summary['discovery_s'],
         't_consensus_s': summary['t_consensus_s'],
         'simulated_t_consensus_s': summary['simulated']['t_consensus_s'],
         'consensus_reached': summary['consensus_reached'],
+        'invariant_held': summary['invariant_held'],
     })
     return row
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument('--sizes', default='15,30,60', help='agent counts (default 15,30,60)')
-    parser.add_argument('--rate', type=float, help="control rate [Hz] (default: the paper scenario's)")
-    parser.add_argument('--duration', type=float, default=5.0, help='experiment length [s] (default 5)')
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument('--cases', help='comma-separated case names (default: all, see above)')
     args = parser.parse_args(argv)
-    domain = 90
-    for n in (int(s) for s in args.sizes.split(',')):
-        for nodes_per_process in (1, (n + 1) // 2):
-            domain += 1
-            print(json.dumps(run(n, nodes_per_process, args.rate, args.duration, domain)), flush=True)
+    by_name = {case.name: case for case in CASES}
+    names = args.cases.split(',') if args.cases else list(by_name)
+    unknown = [name for name in names if name not in by_name]
+    if unknown:
+        parser.error(f'unknown case(s) {", ".join(unknown)}; known: {", ".join(by_name)}')
+    for domain, name in enumerate(names, start=91):
+        print(json.dumps(run(by_name[name], domain)), flush=True)
     return 0
 
 

@@ -17,6 +17,7 @@ import platform
 import re
 import subprocess
 import sys
+import time
 from collections.abc import Callable
 from pathlib import Path
 
@@ -69,21 +70,118 @@ def simulator_table(rows: list[dict[str, object]]) -> str:
     return '\n'.join(lines)
 
 
+def _f(value: object, fmt: str, missing: str = '-') -> str:
+    return missing if value is None else format(value, fmt)
+
+
 def network_table(rows: list[dict[str, object]]) -> str:
-    lines = ['| agents | mode | processes | target [Hz] | rate min / median [Hz] | late ticks max / median | CPU [cores] | '
-             'RSS total [MiB] | RSS per agent process [MiB] | discovery [s] | consensus live / simulated [s] |',
-             '|---|---|---|---|---|---|---|---|---|---|---|']
+    lines = ['| case | agents | mode | processes | target [Hz] | rate min / median [Hz] | on time (worst agent) | '
+             'one-hop p50 / p99 [ms] | wake-up p99 [ms] | CPU [cores] | RSS total [MiB] | RSS per agent process [MiB] | '
+             'discovery [s] | consensus live / simulated [s] |',
+             '|---|---|---|---|---|---|---|---|---|---|---|---|---|---|']
     for row in rows:
-        mode = 'process per node' if row['nodes_per_process'] == 1 else f"{row['nodes_per_process']} nodes per process"
         if 'error' in row:
-            lines.append(f"| {row['n']} | {mode} | - | {row['rate_hz'] or '-'} | failed: {row['error']} | | | | | | |")
+            lines.append(f"| {row['case']} | {row['n']} | {row['mode']} | - | {row['rate_hz']:g} | failed: {row['error']} "
+                         '| | | | | | | | |')
             continue
         t_c = row['t_consensus_s']
         lines.append(
-            f"| {row['n']} | {mode} | {row['processes']} | {row['rate_hz']:g} | {row['rate_min_hz']:.1f} / {row['rate_median_hz']:.1f} | "
-            f"{row['late_max']:.1%} / {row['late_median']:.1%} | {row['cpu_cores']:.2f} | {row['rss_total_mib']:.0f} | "
-            f"{row['rss_per_agent_process_mib']:.0f} | {row['discovery_s']:.1f} | "
-            f"{'not reached' if t_c is None else f'{t_c:.2f}'} / {row['simulated_t_consensus_s']:.2f} |")
+            f"| {row['case']} | {row['n']} | {row['mode']} | {row['processes']} | {row['rate_hz']:g} | "
+            f"{row['rate_min_hz']:.1f} / {row['rate_median_hz']:.1f} | {_f(row['on_time_min'], '.1%')} | "
+            f"{_f(row['hop_p50_ms'], '.2f')} / {_f(row['hop_p99_ms'], '.2f')} | {_f(row['wake_p99_ms'], '.2f')} | "
+            f"{row['cpu_cores']:.2f} | {row['rss_total_mib']:.0f} | {_f(row['rss_per_agent_process_mib'], '.0f')} | "
+            f"{row['discovery_s']:.1f} | {'not reached' if t_c is None else f'{t_c:.2f}'} / "
+            f"{_f(row['simulated_t_consensus_s'], '.2f')} |")
+    return '\n'.join(lines)
+
+
+def floor_table(rows: list[dict[str, object]]) -> str:
+    lines = ['| processes | in-degree | rate [Hz] | CPU total [cores] | CPU per process [cores] | of which Python thread / '
+             'Fast DDS threads | one-hop p50 / p99 [ms] |',
+             '|---|---|---|---|---|---|---|']
+    for row in rows:
+        lines.append(f"| {row['processes']} | {row['in_degree']} | {row['rate_hz']:g} | {row['cpu_cores_total']:.2f} | "
+                     f"{row['cpu_cores_per_process']:.3f} | {row['python_thread_cores_per_process']:.3f} / "
+                     f"{row['dds_threads_cores_per_process']:.3f} | {_f(row['hop_p50_ms'], '.2f')} / "
+                     f"{_f(row['hop_p99_ms'], '.2f')} |")
+    return '\n'.join(lines)
+
+
+def targets_table(results: dict[str, list[dict[str, object]]]) -> str:
+    """Every target of issue 6 with the measured figure beside it, met or not."""
+    net = {str(row['case']): row for row in results.get('network', [])}
+    lines = ['| target | measured | met |', '|---|---|---|']
+
+    def add(target: str, measured: str, met: bool | None) -> None:
+        lines.append(f"| {target} | {measured} | {'-' if met is None else 'met' if met else '**NOT met**'} |")
+
+    def case(name: str) -> dict[str, object] | None:
+        row = net.get(name)
+        return None if row is None or 'error' in row else row
+
+    paper = case('paper-200')
+    if paper:
+        add('paper network, a process per node, 200 Hz: >= 99% of ticks on time',
+            f"worst agent {paper['on_time_min']:.1%} ({paper['rate_min_hz']:.1f}-{paper['rate_median_hz']:.1f} Hz)",
+            float(paper['on_time_min']) >= 0.99)  # type: ignore[arg-type]
+        add('... one-hop latency p99 < 2 ms', f"p99 {_f(paper['hop_p99_ms'], '.2f')} ms (p50 "
+            f"{_f(paper['hop_p50_ms'], '.2f')} ms, {paper['hop_samples']} samples)",
+            paper['hop_p99_ms'] is not None and float(paper['hop_p99_ms']) < 2.0)  # type: ignore[arg-type]
+        add('... whole network <= 1 core', f"{paper['cpu_cores']:.2f} cores", float(paper['cpu_cores']) <= 1.0)  # type: ignore[arg-type]
+        base = case('paper-200-callback')
+        if base:
+            add('... against the baseline (timer + callback per message), same run',
+                f"CPU {base['cpu_cores']:.2f} -> {paper['cpu_cores']:.2f} cores "
+                f"({float(paper['cpu_cores']) / float(base['cpu_cores']):.2f}x); worst on-time "  # type: ignore[arg-type]
+                f"{base['on_time_min']:.1%} -> {paper['on_time_min']:.1%}; one-hop p99 "
+                f"{_f(base['hop_p99_ms'], '.2f')} -> {_f(paper['hop_p99_ms'], '.2f')} ms", None)
+    hosts = case('paper-200-hosts')
+    if hosts:
+        add('paper network at 200 Hz in 2 agent hosts (same targets)',
+            f"on time {hosts['on_time_min']:.1%}, one-hop p99 {_f(hosts['hop_p99_ms'], '.2f')} ms, "
+            f"{hosts['cpu_cores']:.2f} cores",
+            float(hosts['on_time_min']) >= 0.99 and float(hosts['cpu_cores']) <= 1.0  # type: ignore[arg-type]
+            and hosts['hop_p99_ms'] is not None and float(hosts['hop_p99_ms']) < 2.0)  # type: ignore[arg-type]
+    n60 = case('n60-200-hosts')
+    if n60:
+        add('60 agents, nodes-per-process mode, 200 Hz: >= 99% on time', f"worst agent {n60['on_time_min']:.1%}",
+            float(n60['on_time_min']) >= 0.99)  # type: ignore[arg-type]
+        add('... <= 1 core', f"{n60['cpu_cores']:.2f} cores (no bag)", float(n60['cpu_cores']) <= 1.0)  # type: ignore[arg-type]
+    n200 = case('n200-50-hosts')
+    add('>= 200 agents converge at 50 Hz',
+        'failed' if n200 is None else f"consensus {'at ' + format(n200['t_consensus_s'], '.2f') + ' s' if n200['consensus_reached'] else 'NOT reached'}"
+        f" (simulated {_f(n200['simulated_t_consensus_s'], '.2f')} s), {n200['cpu_cores']:.2f} cores",
+        bool(n200 and n200['consensus_reached']))
+    large = [row for name, row in net.items() if name.endswith('-50-hosts') and 'error' not in row]
+    converged = [row for row in large if row['consensus_reached']]
+    if large:
+        biggest = max(converged, key=lambda r: int(r['n'])) if converged else None  # type: ignore[arg-type]
+        failed = sorted(int(r['n']) for r in large if not r['consensus_reached'])  # type: ignore[arg-type]
+        add('largest network that converges at 50 Hz (of those tried)',
+            (f"{biggest['n']} agents (consensus at {biggest['t_consensus_s']:.2f} s, {biggest['cpu_cores']:.2f} cores)"
+             if biggest else 'none') + (f"; not converged: {failed}" if failed else ''), None)
+    discovery = [case(name) for name in ('paper-200', 'paper-100', 'paper-50')]
+    discovery_rows = [row for row in discovery if row]
+    if discovery_rows:
+        worst = max(float(row['discovery_s']) for row in discovery_rows)  # type: ignore[arg-type]
+        add('discovery of the paper network (16 processes) < 5 s',
+            f"worst of {len(discovery_rows)} runs {worst:.1f} s "
+            f"({', '.join(format(row['discovery_s'], '.1f') for row in discovery_rows)})", worst < 5.0)
+    if n60:
+        add('discovery of 60 agents, nodes-per-process mode < 5 s', f"{n60['discovery_s']:.1f} s",
+            float(n60['discovery_s']) < 5.0)  # type: ignore[arg-type]
+    robust = [row for row in results.get('robustness', []) if row['n'] == 25]
+    if robust:
+        slowest = max(float(row['seconds']) for row in robust)  # type: ignore[arg-type]
+        add('exact r-robustness, n = 25, < 60 s', f'{slowest:.2f} s (slowest graph)', slowest < 60.0)
+    for row in results.get('simulator', []):
+        rate = float(row['agent_steps_per_s'])  # type: ignore[arg-type]
+        add(f"simulator n = {row['n']}, k = {row['k']}: >= 10 M agent-steps/s", f'{rate / 1e6:.2f} M/s', rate >= 1e7)
+    memory = case('paper-50')
+    if memory:
+        add('memory: resident per agent process; total of the paper network (16 processes)',
+            f"{memory['rss_per_agent_process_mib']:.0f} MiB per agent process; {memory['rss_total_mib']:.0f} MiB total",
+            None)
     return '\n'.join(lines)
 
 
@@ -92,6 +190,8 @@ BENCHMARKS: dict[str, tuple[Callable[[], list[dict[str, object]]], Callable[[lis
                    '.venv/bin/python bench/bench_robustness.py'),
     'simulator': (lambda: run_json_lines('bench_simulator.py'), simulator_table,
                   '.venv/bin/python bench/bench_simulator.py'),
+    'floor': (lambda: run_json_lines('bench_dds_floor.py'), floor_table,
+              '.venv/bin/python bench/bench_dds_floor.py'),
     'network': (lambda: run_json_lines('bench_network.py'), network_table,
                 '.venv/bin/python bench/bench_network.py'),
 }
@@ -111,13 +211,22 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     text = args.doc.read_text(encoding='utf-8') if args.doc.exists() else '# Benchmarks\n'
     stamp = datetime.datetime.now(datetime.UTC).strftime('%Y-%m-%d %H:%M UTC')
+    began = time.monotonic()
+    results: dict[str, list[dict[str, object]]] = {}
     for name in args.only or list(BENCHMARKS):
         measure, table, command = BENCHMARKS[name]
         print(f'bench: {name} ...', flush=True)
         rows = measure()
+        results[name] = rows
         body = f'Measured {stamp} with `{command}` (via `make bench`) on {machine()}.\n\n{table(rows)}'
         print(body, flush=True)
         text = replace_section(text, name, body)
+    if not args.only:
+        # The targets table needs every benchmark of this run; a partial run leaves it alone.
+        body = (f'Measured {stamp} by `make bench` (`bench/run_benchmarks.py`, all benchmarks in one run, '
+                f'{time.monotonic() - began:.0f} s) on {machine()}.\n\n{targets_table(results)}')
+        print(body, flush=True)
+        text = replace_section(text, 'targets', body)
     args.doc.parent.mkdir(parents=True, exist_ok=True)
     args.doc.write_text(text, encoding='utf-8')
     print(f'wrote {args.doc.relative_to(REPO) if args.doc.is_relative_to(REPO) else args.doc}')

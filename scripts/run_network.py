@@ -77,6 +77,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='give up if the network is not connected after this long (default 60 s)')
     parser.add_argument('--executor', choices=['events', 'single'], default='events',
                         help="the nodes' executor (default events: rclpy's EventsExecutor)")
+    parser.add_argument('--node-io', choices=['paced', 'callback'], default='paced',
+                        help='paced (default): nodes sleep to a shared tick grid and take the newest samples '
+                        'from the middleware; callback: the classic rclpy design, a timer and a callback per '
+                        'message on the executor (the benchmarks\' baseline; a process per node only)')
     parser.add_argument('--storage', choices=['mcap', 'sqlite3'], help="override the scenario's bag storage")
     parser.add_argument('--stale-after', type=float, default=0.5, metavar='SECONDS',
                         help='an in-edge silent this long is dropped by the agent (default 0.5 s)')
@@ -317,6 +321,8 @@ def main(args: argparse.Namespace) -> int:
         raise CliError(f'--nodes-per-process {args.nodes_per_process}: must be >= 1')
     if args.discovery_timeout <= 0:
         raise CliError(f'--discovery-timeout {args.discovery_timeout}: must be > 0')
+    if args.node_io == 'callback' and args.nodes_per_process > 1:
+        raise CliError('--node-io callback needs --nodes-per-process 1 (the agent host is paced only)')
     chosen = parse_only(args.only, scenario)
     leader = 'monitor' in chosen
     domain = choose_domain(args.domain_id)
@@ -332,6 +338,11 @@ def main(args: argparse.Namespace) -> int:
     bag_path = out / 'bag'
     plans = plan_network(scenario, stale_after_s=args.stale_after, bag_path=str(bag_path),
                          nodes_per_process=args.nodes_per_process)
+    if args.node_io == 'callback':
+        for plan in plans:
+            plan.parameters['loop'] = 'executor'
+            if plan.role == 'agent':
+                plan.parameters['read_mode'] = 'callback'
     monitor_plan = next(p for p in plans if p.role == 'monitor')
     monitor_plan.parameters['summary_path'] = str(out / 'monitor_summary.json')
     plans = [p for p in plans if p.label in chosen]
@@ -539,6 +550,7 @@ def write_summary(out: Path, scenario: Scenario, statuses: dict[str, dict[str, o
         'processes': processes,
         'nodes_per_process': args.nodes_per_process,
         'executor': args.executor,
+        'node_io': args.node_io,
         'died': died,
         'monitor_samples': verdict.get('samples'),
         'intruders': verdict.get('intruders', []),

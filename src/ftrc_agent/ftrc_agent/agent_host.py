@@ -117,6 +117,7 @@ class AgentHostNode(Node):
         self.clock: StepClock | None = None
         self.finished = False
         self.final_status_sent = False
+        self.ready = False
         self.updates = 0
         self.stale_values = 0
         self.dropped_non_finite = 0
@@ -184,6 +185,10 @@ class AgentHostNode(Node):
                 self.u = self._control_inputs(now)
                 self.updates += 1
         self._publish()
+        if not self.ready and self.remote_heard_ns.all():
+            # Heard every outside in-edge: say so now (discovery time), not at the next period.
+            self.ready = True
+            self.next_status_ns = now
         if now >= self.next_status_ns or (self.finished and not self.final_status_sent):
             self.final_status_sent = self.finished
             self.next_status_ns = now + STATUS_PERIOD_NS

@@ -117,6 +117,7 @@ class AgentNode(Node):
         self.run_id = ''
         self.hop_latency = LatencyHistogram()
         self.tick_lateness = LatencyHistogram()
+        self.ready = False
         self.next_tick_ns = next_tick_ns(time.time_ns(), self.phase_ns, self.dt_ns)
         self.next_status_ns = 0
 
@@ -198,6 +199,10 @@ class AgentNode(Node):
                 self.u = self._control_input(now)
                 self.updates += 1
         self._publish(self.x)
+        if not self.ready and all(self.heard_ns):
+            # Heard every in-edge: say so now, not at the next status period (discovery time).
+            self.ready = True
+            self.next_status_ns = now
         if now >= self.next_status_ns:
             self.next_status_ns = now + STATUS_PERIOD_NS
             self._publish_status(now)

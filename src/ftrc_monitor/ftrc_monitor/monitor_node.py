@@ -34,7 +34,16 @@ from rclpy.node import Node
 from rclpy.serialization import serialize_message
 from std_msgs.msg import Float64, Header, String
 
-from ftrc_agent.ros_common import RECORD_QOS, START_QOS, STATUS_QOS, declare, run_nodes, status_json, take
+from ftrc_agent.ros_common import (
+    RECORD_QOS,
+    START_QOS,
+    STATUS_QOS,
+    VALUE_SUB_QOS,
+    declare,
+    run_nodes,
+    status_json,
+    take,
+)
 from ftrc_core.timing import next_tick_ns
 from ftrc_core import topics
 from ftrc_core.analysis import verdict_from_extremes
@@ -121,10 +130,15 @@ class MonitorNode(Node):
         self.inbox = (rclpy.create_node(f'{node_name}_inbox', namespace=namespace, context=self.context,
                                         start_parameter_services=False, enable_rosout=False)
                       if self.loop == 'paced' else self)
+        # With a bag: every scenario topic, every sample.  Without: only the normal agents'
+        # states, and only the newest sample of each (what V needs).
+        self.take_all = self.recorder is not None
+        self.watch_topics = (self.record_topics if self.take_all
+                             else [topics.state_topic(agent) for agent in self.normal_ids])
         self.record_subs = []
-        for topic in self.record_topics:
+        for topic in self.watch_topics:
             msg_class = {topics.FLOAT64: Float64, topics.STRING: String, topics.HEADER: Header}[msgtype_of(topic)]
-            qos = START_QOS if topic == topics.START_TOPIC else RECORD_QOS
+            qos = START_QOS if topic == topics.START_TOPIC else RECORD_QOS if self.take_all else VALUE_SUB_QOS
             self.record_subs.append(
                 (topic, self.inbox.create_subscription(msg_class, topic, partial(self._on_raw, topic), qos,
                                                        raw=True)))
@@ -167,6 +181,8 @@ class MonitorNode(Node):
             while (taken := take(subscription)) is not None:
                 data, info = taken
                 self._on_raw(topic, data, info.get('received_timestamp') or now)
+                if not self.take_all:
+                    break
         self._on_tick()
         if now >= self.next_flush_ns:
             self.next_flush_ns = now + self.flush_period_ns
@@ -178,7 +194,8 @@ class MonitorNode(Node):
     # Callbacks (executor loop) and the paced takes: store, nothing else.
     def _on_raw(self, topic: str, data: bytes, received_ns: int | None = None) -> None:
         now = time.time_ns() if received_ns is None else received_ns
-        self.pending.append((topic, now, data))
+        if self.take_all:
+            self.pending.append((topic, now, data))
         self.heard_topics.add(topic)
         parsed = topics.parse_agent_topic(topic)
         if parsed is not None and parsed[1] == 'state' and parsed[0] in self.column:
@@ -308,7 +325,7 @@ class MonitorNode(Node):
         if not self.finished:
             self._check_intruders()
         silent = self._silent(now)
-        missing_topics = sorted(set(self.record_topics) - self.heard_topics - {topics.START_TOPIC})
+        missing_topics = sorted(set(self.watch_topics) - self.heard_topics - {topics.START_TOPIC})
         payload = status_json(
             role='monitor', run=self.run_id, ready=not missing_topics, missing=missing_topics[:20],
             missing_count=len(missing_topics), silent=silent, finished=self.finished,

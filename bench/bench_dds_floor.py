@@ -1,0 +1,128 @@
+#!/usr/bin/env python3
+"""Benchmark: what the middleware alone costs for the paper's traffic (no protocol, no monitor).
+
+Starts ``--processes`` (13, the paper's normal agents) bare rclpy processes on
+the project's localhost Fast DDS profile.  Each publishes one Float64 per
+tick at ``--rate`` Hz on its own topic and, at each tick, takes the newest
+sample of ``--in-degree`` (11) other processes' topics: the pattern of the
+agents, with nothing else (no control law, no status, no /state, no
+recorder).  Prints one JSON object: CPU in cores (utime + stime over the
+measured window, summed over the processes) and the one-hop latency of the
+samples taken.  This is the floor under the process-per-node network.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+
+CHILD = r'''
+import json, os, resource, sys, time
+import rclpy
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Float64
+index, count, in_degree, rate, seconds = (int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3]),
+                                          float(sys.argv[4]), float(sys.argv[5]))
+rclpy.init()
+node = Node(f'floor_{index}')
+publisher = node.create_publisher(Float64, f'/floor/p{index}', QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+subscriptions = [node.create_subscription(Float64, f'/floor/p{(index + k) % count}', lambda m: None,
+                                          QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
+                 for k in range(1, in_degree + 1)]
+period = int(1e9 / rate)
+start = int(sys.argv[6])
+tick = start + index * period // count
+msg = Float64()
+latencies = []
+def thread_ticks():
+    ticks = {}
+    for task in os.listdir('/proc/self/task'):
+        try:
+            with open(f'/proc/self/task/{task}/stat') as f:
+                fields = f.read().rsplit(')', 1)[1].split()
+            with open(f'/proc/self/task/{task}/comm') as f:
+                name = f.read().strip()
+        except OSError:
+            continue
+        kind = 'python' if task == str(os.getpid()) else 'dds'
+        ticks[kind] = ticks.get(kind, 0) + int(fields[11]) + int(fields[12])
+    return ticks
+measured_from = start + int(2e9)
+usage0 = None
+while tick < start + int((seconds + 2) * 1e9):
+    delay = tick - time.time_ns()
+    if delay > 0:
+        time.sleep(delay / 1e9)
+    if usage0 is None and tick >= measured_from:
+        usage0, wall0, threads0 = resource.getrusage(resource.RUSAGE_SELF), time.monotonic(), thread_ticks()
+    for subscription in subscriptions:
+        with subscription.handle:
+            taken = subscription.handle.take_message(subscription.msg_type, subscription.raw)
+        if taken is not None and usage0 is not None:
+            latencies.append(taken[1]['received_timestamp'] - taken[1]['source_timestamp'])
+    msg.data = float(tick)
+    publisher.publish(msg)
+    tick += period
+usage1, wall1, threads1 = resource.getrusage(resource.RUSAGE_SELF), time.monotonic(), thread_ticks()
+cpu = (usage1.ru_utime - usage0.ru_utime + usage1.ru_stime - usage0.ru_stime) / (wall1 - wall0)
+hz = os.sysconf('SC_CLK_TCK')
+by_thread = {k: (threads1.get(k, 0) - threads0.get(k, 0)) / hz / (wall1 - wall0) for k in threads1}
+print(json.dumps({'cpu': cpu, 'threads': by_thread, 'latencies': latencies}), flush=True)
+os._exit(0)
+'''
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument('--processes', type=int, default=13, help='processes (default 13)')
+    parser.add_argument('--in-degree', type=int, default=11, help='topics each takes from (default 11)')
+    parser.add_argument('--rate', type=float, default=200.0, help='ticks per second [Hz] (default 200)')
+    parser.add_argument('--seconds', type=float, default=5.0, help='measured window [s] (default 5)')
+    parser.add_argument('--domain-id', type=int, default=90, help='ROS_DOMAIN_ID (default 90)')
+    args = parser.parse_args(argv)
+    env = dict(os.environ, ROS_DOMAIN_ID=str(args.domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE='SYSTEM_DEFAULT',
+               FASTRTPS_DEFAULT_PROFILES_FILE=str(REPO / 'config' / 'fastdds_localhost.xml'))
+    # Discovery and imports happen in the first 4 s; the 2 s after the start settle; then measure.
+    start = time.time_ns() + int(4e9)
+    children = [subprocess.Popen([sys.executable, '-c', CHILD, str(i), str(args.processes), str(args.in_degree),
+                                  str(args.rate), str(args.seconds), str(start)],
+                                 env=env, stdout=subprocess.PIPE, text=True, start_new_session=True)
+                for i in range(args.processes)]
+    results = []
+    try:
+        for child in children:
+            out, _ = child.communicate(timeout=args.seconds + 60)
+            results.append(json.loads(out.strip().splitlines()[-1]))
+    finally:
+        for child in children:
+            if child.poll() is None:
+                os.killpg(child.pid, 9)
+                child.wait()
+    sys.path.insert(0, str(REPO / 'scripts'))
+    from ftrc_cli.shm import clean_stale_fastdds_segments
+
+    clean_stale_fastdds_segments()  # the children end with os._exit, as the runner's nodes may
+    latencies = sorted(v for r in results for v in r['latencies'])
+    cpus = [r['cpu'] for r in results]
+    print(json.dumps({
+        'benchmark': 'dds_floor', 'processes': args.processes, 'in_degree': args.in_degree, 'rate_hz': args.rate,
+        'cpu_cores_total': sum(cpus), 'cpu_cores_per_process': sum(cpus) / len(cpus),
+        'python_thread_cores_per_process': sum(r['threads'].get('python', 0.0) for r in results) / len(results),
+        'dds_threads_cores_per_process': sum(r['threads'].get('dds', 0.0) for r in results) / len(results),
+        'hop_p50_ms': latencies[len(latencies) // 2] / 1e6 if latencies else None,
+        'hop_p99_ms': latencies[int(0.99 * (len(latencies) - 1))] / 1e6 if latencies else None,
+        'samples': len(latencies),
+    }))
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
