@@ -7,8 +7,9 @@ tick at ``--rate`` Hz on its own topic and, at each tick, takes the newest
 sample of ``--in-degree`` (11) other processes' topics: the pattern of the
 agents, with nothing else (no control law, no status, no /state, no
 recorder).  Prints one JSON object: CPU in cores (utime + stime over the
-measured window, summed over the processes) and the one-hop latency of the
-samples taken.  This is the floor under the process-per-node network.
+measured window, summed over the processes; split into the Python thread and
+Fast DDS's threads from /proc/self/task), the wall time per tick of the
+takes and of the publish, and the one-hop latency of the samples taken.  This is the floor under the process-per-node network.
 """
 
 from __future__ import annotations
@@ -42,6 +43,7 @@ start = int(sys.argv[6])
 tick = start + index * period // count
 msg = Float64()
 latencies = []
+take_ns = publish_ns = ticks = 0
 def thread_ticks():
     ticks = {}
     for task in os.listdir('/proc/self/task'):
@@ -63,19 +65,26 @@ while tick < start + int((seconds + 2) * 1e9):
         time.sleep(delay / 1e9)
     if usage0 is None and tick >= measured_from:
         usage0, wall0, threads0 = resource.getrusage(resource.RUSAGE_SELF), time.monotonic(), thread_ticks()
+    began = time.perf_counter_ns()
     for subscription in subscriptions:
         with subscription.handle:
             taken = subscription.handle.take_message(subscription.msg_type, subscription.raw)
         if taken is not None and usage0 is not None:
             latencies.append(taken[1]['received_timestamp'] - taken[1]['source_timestamp'])
+    took = time.perf_counter_ns()
     msg.data = float(tick)
     publisher.publish(msg)
+    if usage0 is not None:
+        take_ns += took - began
+        publish_ns += time.perf_counter_ns() - took
+        ticks += 1
     tick += period
 usage1, wall1, threads1 = resource.getrusage(resource.RUSAGE_SELF), time.monotonic(), thread_ticks()
 cpu = (usage1.ru_utime - usage0.ru_utime + usage1.ru_stime - usage0.ru_stime) / (wall1 - wall0)
 hz = os.sysconf('SC_CLK_TCK')
 by_thread = {k: (threads1.get(k, 0) - threads0.get(k, 0)) / hz / (wall1 - wall0) for k in threads1}
-print(json.dumps({'cpu': cpu, 'threads': by_thread, 'latencies': latencies}), flush=True)
+print(json.dumps({'cpu': cpu, 'threads': by_thread, 'latencies': latencies, 'take_us': take_ns / ticks / 1e3,
+                  'publish_us': publish_ns / ticks / 1e3}), flush=True)
 os._exit(0)
 '''
 
@@ -89,7 +98,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--domain-id', type=int, default=90, help='ROS_DOMAIN_ID (default 90)')
     args = parser.parse_args(argv)
     env = dict(os.environ, ROS_DOMAIN_ID=str(args.domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE='SYSTEM_DEFAULT',
-               FASTRTPS_DEFAULT_PROFILES_FILE=str(REPO / 'config' / 'fastdds_localhost.xml'))
+               FASTRTPS_DEFAULT_PROFILES_FILE=os.environ.get("FLOOR_PROFILE", str(REPO / "config" / "fastdds_localhost.xml")))
     # Discovery and imports happen in the first 4 s; the 2 s after the start settle; then measure.
     start = time.time_ns() + int(4e9)
     children = [subprocess.Popen([sys.executable, '-c', CHILD, str(i), str(args.processes), str(args.in_degree),
@@ -117,6 +126,8 @@ def main(argv: list[str] | None = None) -> int:
         'cpu_cores_total': sum(cpus), 'cpu_cores_per_process': sum(cpus) / len(cpus),
         'python_thread_cores_per_process': sum(r['threads'].get('python', 0.0) for r in results) / len(results),
         'dds_threads_cores_per_process': sum(r['threads'].get('dds', 0.0) for r in results) / len(results),
+        'take_us_per_tick': sum(r['take_us'] for r in results) / len(results),
+        'publish_us_per_tick': sum(r['publish_us'] for r in results) / len(results),
         'hop_p50_ms': latencies[len(latencies) // 2] / 1e6 if latencies else None,
         'hop_p99_ms': latencies[int(0.99 * (len(latencies) - 1))] / 1e6 if latencies else None,
         'samples': len(latencies),

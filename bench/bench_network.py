@@ -19,12 +19,18 @@ Cases (``--cases``, default all, in this order):
 * ``paper-100``, ``paper-50``: a process per node at 100 and 50 Hz (what
   ``make run`` can afford);
 * ``n60-200-hosts``: 60 agents in 2 hosts at 200 Hz, no bag;
-* ``n200-50-hosts``, ``n400-50-hosts``, ``n600-50-hosts``: 200, 400 and 600
-  agents in hosts of 50 at 50 Hz, no bag (the largest network that converges).
+* ``n200-50-hosts`` ... ``n800-50-hosts``: 200 to 800 agents in hosts of 50
+  at 50 Hz for 10 s, no bag, epsilon = 2 (the largest network that converges).
 
 Runs without a bag (``bag.record=false``) keep the monitor (V over every
 normal agent) but do not record: a Python recorder cannot take tens of
 thousands of messages per second on 2 cores, and the rows say so.
+
+The large cases judge consensus with epsilon = 2 (10 alpha dt) instead of the
+paper scenario's 1: on the 11-circulant with 200 or more agents the sampled
+system's own V settles at 0.6-1.7 (``scripts/simulate.py --set n=600
+--duration 15``: V_final 1.68), so epsilon = 1 would call the simulator itself
+unconverged.  Each row shows the simulator's verdict beside the live one.
 """
 
 from __future__ import annotations
@@ -57,7 +63,8 @@ class Case:
     def mode(self) -> str:
         io = 'callback' if '--node-io' in self.extra else 'paced'
         layout = 'process per node' if self.nodes_per_process == 1 else f'{self.nodes_per_process} agents per host'
-        return f"{layout}, {io}{'' if self.bag else ', no bag'}"
+        epsilon = next((arg.split('=', 1)[1] for arg in self.extra if arg.startswith('analysis.epsilon=')), None)
+        return f"{layout}, {io}{'' if self.bag else ', no bag'}{f', epsilon {epsilon}' if epsilon else ''}"
 
 
 CASES = (
@@ -67,9 +74,8 @@ CASES = (
     Case('paper-100', 15, 100.0),
     Case('paper-50', 15, 50.0),
     Case('n60-200-hosts', 60, 200.0, nodes_per_process=30, bag=False),
-    Case('n200-50-hosts', 200, 50.0, nodes_per_process=50, duration_s=8.0, bag=False),
-    Case('n400-50-hosts', 400, 50.0, nodes_per_process=50, duration_s=8.0, bag=False),
-    Case('n600-50-hosts', 600, 50.0, nodes_per_process=50, duration_s=8.0, bag=False),
+    *(Case(f'n{n}-50-hosts', n, 50.0, nodes_per_process=50, duration_s=10.0, bag=False,
+           extra=('--set', 'analysis.epsilon=2.0')) for n in (200, 400, 600, 800)),
 )
 
 
@@ -85,9 +91,9 @@ def run(case: Case, domain: int) -> dict[str, object]:
                                   'nodes_per_process': case.nodes_per_process, 'rate_hz': case.rate_hz,
                                   'duration_s': case.duration_s, 'bag': case.bag}
         try:
-            completed = subprocess.run(command, capture_output=True, text=True, timeout=420, cwd=REPO)
+            completed = subprocess.run(command, capture_output=True, text=True, timeout=300, cwd=REPO)
         except subprocess.TimeoutExpired:
-            row['error'] = 'run_network.py did not finish within 420 s'
+            row['error'] = 'run_network.py did not finish within 300 s'
             return row
         row['returncode'] = completed.returncode
         summary_path = out / 'summary.json'
@@ -120,6 +126,9 @@ def run(case: Case, domain: int) -> dict[str, object]:
         't_consensus_s': summary['t_consensus_s'],
         'simulated_t_consensus_s': summary['simulated']['t_consensus_s'],
         'consensus_reached': summary['consensus_reached'],
+        'simulated_consensus_reached': summary['simulated']['t_consensus_s'] is not None,
+        'v_final': summary['v_final'],
+        'simulated_v_final': summary['simulated']['v_final'],
         'invariant_held': summary['invariant_held'],
     })
     return row

@@ -77,12 +77,12 @@ def _f(value: object, fmt: str, missing: str = '-') -> str:
 def network_table(rows: list[dict[str, object]]) -> str:
     lines = ['| case | agents | mode | processes | target [Hz] | rate min / median [Hz] | on time (worst agent) | '
              'one-hop p50 / p99 [ms] | wake-up p99 [ms] | CPU [cores] | RSS total [MiB] | RSS per agent process [MiB] | '
-             'discovery [s] | consensus live / simulated [s] |',
-             '|---|---|---|---|---|---|---|---|---|---|---|---|---|---|']
+             'discovery [s] | consensus live / simulated [s] | V final live / simulated |',
+             '|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|']
     for row in rows:
         if 'error' in row:
             lines.append(f"| {row['case']} | {row['n']} | {row['mode']} | - | {row['rate_hz']:g} | failed: {row['error']} "
-                         '| | | | | | | | |')
+                         '| | | | | | | | | |')
             continue
         t_c = row['t_consensus_s']
         lines.append(
@@ -91,18 +91,20 @@ def network_table(rows: list[dict[str, object]]) -> str:
             f"{_f(row['hop_p50_ms'], '.2f')} / {_f(row['hop_p99_ms'], '.2f')} | {_f(row['wake_p99_ms'], '.2f')} | "
             f"{row['cpu_cores']:.2f} | {row['rss_total_mib']:.0f} | {_f(row['rss_per_agent_process_mib'], '.0f')} | "
             f"{row['discovery_s']:.1f} | {'not reached' if t_c is None else f'{t_c:.2f}'} / "
-            f"{_f(row['simulated_t_consensus_s'], '.2f')} |")
+            f"{_f(row['simulated_t_consensus_s'], '.2f', 'not reached')} | {_f(row.get('v_final'), '.2f')} / "
+            f"{_f(row.get('simulated_v_final'), '.2f')} |")
     return '\n'.join(lines)
 
 
 def floor_table(rows: list[dict[str, object]]) -> str:
     lines = ['| processes | in-degree | rate [Hz] | CPU total [cores] | CPU per process [cores] | of which Python thread / '
-             'Fast DDS threads | one-hop p50 / p99 [ms] |',
-             '|---|---|---|---|---|---|---|']
+             'Fast DDS threads | per tick: takes / publish / 1 publish [us] | one-hop p50 / p99 [ms] |',
+             '|---|---|---|---|---|---|---|---|']
     for row in rows:
         lines.append(f"| {row['processes']} | {row['in_degree']} | {row['rate_hz']:g} | {row['cpu_cores_total']:.2f} | "
                      f"{row['cpu_cores_per_process']:.3f} | {row['python_thread_cores_per_process']:.3f} / "
-                     f"{row['dds_threads_cores_per_process']:.3f} | {_f(row['hop_p50_ms'], '.2f')} / "
+                     f"{row['dds_threads_cores_per_process']:.3f} | {row['take_us_per_tick']:.0f} / "
+                     f"{row['publish_us_per_tick']:.0f} | {_f(row['hop_p50_ms'], '.2f')} / "
                      f"{_f(row['hop_p99_ms'], '.2f')} |")
     return '\n'.join(lines)
 
@@ -156,10 +158,21 @@ def targets_table(results: dict[str, list[dict[str, object]]]) -> str:
     converged = [row for row in large if row['consensus_reached']]
     if large:
         biggest = max(converged, key=lambda r: int(r['n'])) if converged else None  # type: ignore[arg-type]
-        failed = sorted(int(r['n']) for r in large if not r['consensus_reached'])  # type: ignore[arg-type]
-        add('largest network that converges at 50 Hz (of those tried)',
-            (f"{biggest['n']} agents (consensus at {biggest['t_consensus_s']:.2f} s, {biggest['cpu_cores']:.2f} cores)"
-             if biggest else 'none') + (f"; not converged: {failed}" if failed else ''), None)
+        notes = []
+        for row in sorted(large, key=lambda r: int(r['n'])):  # type: ignore[arg-type]
+            if row['consensus_reached']:
+                continue
+            why = ('the simulator does not converge either' if not row.get('simulated_consensus_reached')
+                   else f"the simulator does; live: worst on-time {row['on_time_min']:.1%}, wake-up p99 "
+                        f"{_f(row['wake_p99_ms'], '.0f')} ms, {row['cpu_cores']:.2f} cores")
+            notes.append(f"{row['n']}: not converged ({why})")
+        failed_cases = sorted(int(row['n']) for name, row in net.items()  # type: ignore[arg-type]
+                              if name.endswith('-50-hosts') and 'error' in row)
+        notes += [f'{n}: run failed' for n in failed_cases]
+        add('largest network that converges at 50 Hz (of those tried, epsilon 2)',
+            (f"{biggest['n']} agents (consensus at {biggest['t_consensus_s']:.2f} s, simulated "
+             f"{_f(biggest['simulated_t_consensus_s'], '.2f')} s; {biggest['cpu_cores']:.2f} cores)"
+             if biggest else 'none') + (f"; {'; '.join(notes)}" if notes else ''), None)
     discovery = [case(name) for name in ('paper-200', 'paper-100', 'paper-50')]
     discovery_rows = [row for row in discovery if row]
     if discovery_rows:

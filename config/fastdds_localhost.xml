@@ -36,6 +36,17 @@
       </userTransports>
       <useBuiltinTransports>false</useBuiltinTransports>
       <builtin>
+        <discovery_config>
+          <!-- 16 processes start over 1-3 s on 2 cores; with Fast DDS's defaults (5 initial
+               announcements 100 ms apart, then one every 3 s) a participant whose first
+               announcements reached none of the later ones was found 3 s late (discovery
+               profile in summary.json).  Announce for 3 s at 100 ms, then every second. -->
+          <initialAnnouncements>
+            <count>30</count>
+            <period><sec>0</sec><nanosec>100000000</nanosec></period>
+          </initialAnnouncements>
+          <leaseAnnouncement><sec>1</sec><nanosec>0</nanosec></leaseAnnouncement>
+        </discovery_config>
         <initialPeersList>
           <locator>
             <udpv4>

@@ -265,6 +265,8 @@ class Runner:
         self.header_class = Header
         self.run_id = run_id
         self.statuses: dict[str, dict[str, object]] = {}
+        self.first_heard: dict[str, float] = {}
+        self.first_ready: dict[str, float] = {}
         self.v: float | None = None
         self.start_pub = self.node.create_publisher(Header, topics.START_TOPIC, START_QOS)
         for agent in range(1, scenario.n + 1):
@@ -279,9 +281,15 @@ class Runner:
 
     def _on_status(self, label: str, msg: object) -> None:
         try:
-            self.statuses[label] = json.loads(msg.data)  # type: ignore[attr-defined]
+            status = json.loads(msg.data)  # type: ignore[attr-defined]
         except ValueError:
-            pass
+            return
+        self.statuses[label] = status
+        # When each node was first heard and first ready (the discovery profile in summary.json).
+        now = time.monotonic()
+        self.first_heard.setdefault(label, now)
+        if status.get('ready'):
+            self.first_ready.setdefault(label, now)
 
     def _on_v(self, msg: object) -> None:
         self.v = float(msg.data)  # type: ignore[attr-defined]
@@ -362,12 +370,15 @@ def main(args: argparse.Namespace) -> int:
     died: list[dict[str, object]] = []
     result = 1
     try:
+        # Discovery is timed from the first spawn: process start-up is part of it.
+        began = time.monotonic()
         children = spawn_network(group, plans, out, scenario=scenario, nodes_per_process=args.nodes_per_process,
                                  python=sys.executable)
         (out / 'processes.json').write_text(json.dumps(
             [{'label': c.label, 'pid': c.pid, 'log': str(c.log_path)} for c in children], indent=2), encoding='utf-8')
         say(f'run: started {len(children)} processes (pids {", ".join(str(c.pid) for c in children)})', flush=True)
         runner = Runner(scenario, run_id)
+        runner_ready = time.monotonic()
         expected = {f'agent {i}' for i in scenario.normal_ids} | {f'adversary {k}' for k in scenario.adversary_ids}
         if leader:
             expected.add('monitor')
@@ -380,8 +391,7 @@ def main(args: argparse.Namespace) -> int:
                       + '\n'.join(f'  | {line}' for line in child.tail().splitlines()), file=sys.stderr, flush=True)
 
         # Phase 1: discovery.
-        began = time.monotonic()
-        deadline = began + args.discovery_timeout
+        deadline = time.monotonic() + args.discovery_timeout
         while True:
             runner.spin(0.2)
             watch_children()
@@ -410,6 +420,12 @@ def main(args: argparse.Namespace) -> int:
                 return 1
         discovery_s = time.monotonic() - began
         say(f'run: network connected in {discovery_s:.2f} s', flush=True)
+        discovery_profile = {
+            'from': 'the first child process spawned',
+            'runner_ready_s': runner_ready - began,
+            'first_status_s': {label: t - began for label, t in sorted(runner.first_heard.items())},
+            'ready_s': {label: t - began for label, t in sorted(runner.first_ready.items())},
+        }
 
         # Phase 2: the common start.
         if leader:
@@ -448,7 +464,7 @@ def main(args: argparse.Namespace) -> int:
         watch_children()
         if leader:
             result = write_summary(out, scenario, runner.statuses, summary_file, died, domain, discovery_s,
-                                   len(children), args, resources)
+                                   len(children), args, resources, discovery_profile=discovery_profile)
         else:
             result = 0
     except Interrupted:
@@ -508,7 +524,8 @@ def timing_figures(agent_statuses: Iterable[dict[str, object]]) -> dict[str, obj
 
 def write_summary(out: Path, scenario: Scenario, statuses: dict[str, dict[str, object]], summary_file: Path,
                   died: list[dict[str, object]], domain: int, discovery_s: float, processes: int,
-                  args: argparse.Namespace, resources: dict[str, object]) -> int:
+                  args: argparse.Namespace, resources: dict[str, object], *,
+                  discovery_profile: dict[str, object] | None = None) -> int:
     try:
         verdict = json.loads(summary_file.read_text(encoding='utf-8'))
     except (OSError, ValueError):
@@ -547,6 +564,7 @@ def write_summary(out: Path, scenario: Scenario, statuses: dict[str, dict[str, o
         'duration_s': scenario.duration_s,
         'domain_id': domain,
         'discovery_s': discovery_s,
+        'discovery_profile': discovery_profile or {},
         'processes': processes,
         'nodes_per_process': args.nodes_per_process,
         'executor': args.executor,
