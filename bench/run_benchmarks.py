@@ -136,7 +136,8 @@ def targets_table(results: dict[str, list[dict[str, object]]]) -> str:
                 f"CPU {base['cpu_cores']:.2f} -> {paper['cpu_cores']:.2f} cores "
                 f"({float(paper['cpu_cores']) / float(base['cpu_cores']):.2f}x); worst on-time "  # type: ignore[arg-type]
                 f"{base['on_time_min']:.1%} -> {paper['on_time_min']:.1%}; one-hop p99 "
-                f"{_f(base['hop_p99_ms'], '.2f')} -> {_f(paper['hop_p99_ms'], '.2f')} ms", None)
+                f"{_f(base['hop_p99_ms'], '.2f', 'n/a (rclpy callbacks carry no DDS timestamps)')} -> "
+                f"{_f(paper['hop_p99_ms'], '.2f')} ms", None)
     hosts = case('paper-200-hosts')
     if hosts:
         add('paper network at 200 Hz in 2 agent hosts (same targets)',
@@ -154,25 +155,30 @@ def targets_table(results: dict[str, list[dict[str, object]]]) -> str:
         'failed' if n200 is None else f"consensus {'at ' + format(n200['t_consensus_s'], '.2f') + ' s' if n200['consensus_reached'] else 'NOT reached'}"
         f" (simulated {_f(n200['simulated_t_consensus_s'], '.2f')} s), {n200['cpu_cores']:.2f} cores",
         bool(n200 and n200['consensus_reached']))
-    large = [row for name, row in net.items() if name.endswith('-50-hosts') and 'error' not in row]
-    converged = [row for row in large if row['consensus_reached']]
+    large = sorted((row for name, row in net.items() if name.endswith('-50-hosts') and 'error' not in row),
+                   key=lambda r: int(r['n']))  # type: ignore[arg-type]
     if large:
-        biggest = max(converged, key=lambda r: int(r['n'])) if converged else None  # type: ignore[arg-type]
-        notes = []
-        for row in sorted(large, key=lambda r: int(r['n'])):  # type: ignore[arg-type]
-            if row['consensus_reached']:
-                continue
-            why = ('the simulator does not converge either' if not row.get('simulated_consensus_reached')
-                   else f"the simulator does; live: worst on-time {row['on_time_min']:.1%}, wake-up p99 "
-                        f"{_f(row['wake_p99_ms'], '.0f')} ms, {row['cpu_cores']:.2f} cores")
-            notes.append(f"{row['n']}: not converged ({why})")
+        def tracks(row: dict[str, object]) -> bool:
+            # Converged, and no later than 25% after the simulator (the paper-size runs agree within 3%).
+            live, simulated = row['t_consensus_s'], row['simulated_t_consensus_s']
+            return bool(row['consensus_reached'] and simulated is not None
+                        and float(live) <= 1.25 * float(simulated))  # type: ignore[arg-type]
+
+        tracking = [row for row in large if tracks(row)]
+        converging = [row for row in large if row['consensus_reached']]
+        per_size = '; '.join(
+            f"{row['n']}: " + (f"live {row['t_consensus_s']:.2f} s / simulated "
+                               f"{_f(row['simulated_t_consensus_s'], '.2f', 'not reached')} s"
+                               if row['consensus_reached'] else
+                               f"live not reached / simulated {_f(row['simulated_t_consensus_s'], '.2f', 'not reached')}")
+            + f", on time {row['on_time_min']:.1%}, wake-up p99 {_f(row['wake_p99_ms'], '.0f')} ms, "
+              f"{row['cpu_cores']:.2f} cores" for row in large)
         failed_cases = sorted(int(row['n']) for name, row in net.items()  # type: ignore[arg-type]
                               if name.endswith('-50-hosts') and 'error' in row)
-        notes += [f'{n}: run failed' for n in failed_cases]
         add('largest network that converges at 50 Hz (of those tried, epsilon 2)',
-            (f"{biggest['n']} agents (consensus at {biggest['t_consensus_s']:.2f} s, simulated "
-             f"{_f(biggest['simulated_t_consensus_s'], '.2f')} s; {biggest['cpu_cores']:.2f} cores)"
-             if biggest else 'none') + (f"; {'; '.join(notes)}" if notes else ''), None)
+            f"tracks the simulator up to {tracking[-1]['n'] if tracking else 'none'} agents; converges at all up to "
+            f"{converging[-1]['n'] if converging else 'none'} ({per_size})"
+            + (f"; runs failed: {failed_cases}" if failed_cases else ''), None)
     discovery = [case(name) for name in ('paper-200', 'paper-100', 'paper-50')]
     discovery_rows = [row for row in discovery if row]
     if discovery_rows:
@@ -242,6 +248,11 @@ def main(argv: list[str] | None = None) -> int:
         text = replace_section(text, 'targets', body)
     args.doc.parent.mkdir(parents=True, exist_ok=True)
     args.doc.write_text(text, encoding='utf-8')
+    if not args.only:
+        # The raw rows behind the tables, for anyone who wants more than the tables show.
+        raw = args.doc.with_suffix('.json')
+        raw.write_text(json.dumps({'measured': stamp, 'machine': machine(), 'results': results}, indent=1),
+                       encoding='utf-8')
     print(f'wrote {args.doc.relative_to(REPO) if args.doc.is_relative_to(REPO) else args.doc}')
     return 0
 

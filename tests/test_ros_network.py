@@ -53,7 +53,26 @@ def test_paper_scenario_converges_as_16_processes_and_agrees_with_the_simulator(
         assert topics.get(f'/ftrc/agent_{agent}/state', 0) > 100, agent
     assert topics.get('/ftrc/monitor/v', 0) > 100 and topics.get('/ftrc/start') == 1
     assert 'ftrc.scenario' in (result.out / 'bag' / 'metadata.yaml').read_text()
+    # The agents' one-hop latency histograms (DDS source timestamp to reception) were merged:
+    # 13 agents x 11 in-edges x 50 Hz x 10 s is ~70000 samples; and every node was seen ready.
+    hop = summary['hop_latency_ms']
+    assert hop['samples'] > 30_000 and 0 < hop['p50_ms'] <= hop['p99_ms'] <= hop['max_ms'] + 0.01
+    assert summary['tick_lateness_ms']['samples'] > 13 * 400
+    profile = summary['discovery_profile']
+    assert len(profile['ready_s']) == 16 and max(profile['ready_s'].values()) <= summary['discovery_s']
     assert not alive(child_pids(result.out))
+
+
+def test_the_callback_baseline_still_runs_and_converges(tmp_path):
+    """--node-io callback: a timer and a callback per message (the benchmarks' baseline)."""
+    result = run_network(tmp_path / 'run', '--node-io', 'callback', '--duration', '4')
+    assert result.returncode == 0, result.stderr
+    summary = result.summary
+    assert summary['node_io'] == 'callback'
+    assert summary['consensus_reached'] and summary['invariant_held']
+    assert len(summary['achieved_rate_hz']) == 13
+    params = (result.out / 'params' / 'agent_3.yaml').read_text()
+    assert 'read_mode: callback' in params and 'loop: executor' in params
 
 
 @pytest.mark.parametrize('name', ['byzantine_split', 'pathological'])
@@ -103,6 +122,10 @@ def test_nodes_per_process_mode_seen_by_a_plain_ros2_participant(tmp_path):
     assert summary['processes'] == 2 + 2 + 1  # 13 agents in 2 hosts, 2 adversaries, the monitor
     assert summary['consensus_reached'] and summary['invariant_held']
     assert len(summary['achieved_rate_hz']) == 13
+    # The hosts are ROS nodes of their own names, and the monitor knows them: no intruder.
+    assert {'agents_1_8', 'agents_9_15'} <= set(seen['nodes'])
+    assert summary['intruders'] == []
+    assert summary['hop_latency_ms']['samples'] > 0  # edges between the hosts go through DDS
     assert len(seen['v']) >= 10 and all(v >= 0 for v in seen['v'])
     expected = {f'/ftrc/agent_{i}/{kind}' for i in range(1, 16) for kind in ('g', 'state', 'status')}
     assert expected | {'/ftrc/monitor/v', '/ftrc/start'} <= set(seen['topics'])
@@ -118,7 +141,8 @@ node.create_subscription(Float64, '/ftrc/monitor/v', lambda m: values.append(m.d
 deadline = time.monotonic() + 30
 while time.monotonic() < deadline and len(values) < 20:
     rclpy.spin_once(node, timeout_sec=0.1)
-print(json.dumps({'v': values, 'topics': [name for name, _ in node.get_topic_names_and_types()]}))
+print(json.dumps({'v': values, 'topics': [name for name, _ in node.get_topic_names_and_types()],
+                  'nodes': node.get_node_names()}))
 '''
 
 
@@ -176,6 +200,13 @@ def test_bad_scenario_is_refused_before_any_process_starts(tmp_path):
     assert not (tmp_path / 'run' / 'processes.json').exists()
 
 
+def test_callback_io_with_agent_hosts_is_refused_before_any_process_starts(tmp_path):
+    result = run_network(tmp_path / 'run', '--node-io', 'callback', '--nodes-per-process', '7', timeout_s=60)
+    assert result.returncode == 2
+    assert '--node-io callback needs --nodes-per-process 1' in result.stderr and 'Traceback' not in result.stderr
+    assert not (tmp_path / 'run' / 'processes.json').exists()
+
+
 def test_an_agent_runs_standalone_from_its_console_script(tmp_path):
     """The colcon-installed console script, parameters on the command line, read by a probe."""
     domain = fresh_domain()
@@ -191,6 +222,7 @@ def test_an_agent_runs_standalone_from_its_console_script(tmp_path):
         assert values['state'] == 12.5
         assert values['g'] == pytest.approx(0.1 * 12.5**3 + 1e-3 * 12.5**5 + 1e-4 * 12.5**7)
         assert values['status']['ready'] is False and values['status']['missing'] == ['/ftrc/agent_9/g']
+        assert values['params'] == [12.5, 'paced']
     finally:
         kill_group(agent)
         agent.wait(timeout=10)
@@ -208,5 +240,14 @@ node.create_subscription(String, '/ftrc/agent_4/status', lambda m: got.setdefaul
 deadline = time.monotonic() + 45
 while time.monotonic() < deadline and len(got) < 3:
     rclpy.spin_once(node, timeout_sec=0.1)
+# The paced loop still serves the node's parameter services (what `ros2 param get` calls).
+from rcl_interfaces.srv import GetParameters
+client = node.create_client(GetParameters, '/ftrc/agent_4/get_parameters')
+if client.wait_for_service(timeout_sec=20):
+    future = client.call_async(GetParameters.Request(names=['initial_state', 'loop']))
+    while time.monotonic() < deadline + 20 and not future.done():
+        rclpy.spin_once(node, timeout_sec=0.1)
+    if future.done():
+        got['params'] = [future.result().values[0].double_value, future.result().values[1].string_value]
 print(json.dumps(got))
 '''
