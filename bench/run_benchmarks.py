@@ -98,7 +98,7 @@ def network_table(rows: list[dict[str, object]]) -> str:
 
 def floor_table(rows: list[dict[str, object]]) -> str:
     lines = ['| processes | in-degree | rate [Hz] | CPU total [cores] | CPU per process [cores] | of which Python thread / '
-             'Fast DDS threads | per tick: takes / publish / 1 publish [us] | one-hop p50 / p99 [ms] |',
+             'Fast DDS threads | per tick: takes / publish [us] | one-hop p50 / p99 [ms] |',
              '|---|---|---|---|---|---|---|---|']
     for row in rows:
         lines.append(f"| {row['processes']} | {row['in_degree']} | {row['rate_hz']:g} | {row['cpu_cores_total']:.2f} | "

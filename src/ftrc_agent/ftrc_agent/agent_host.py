@@ -162,18 +162,21 @@ class AgentHostNode(Node):
     def wake(self, now: int) -> None:
         """One tick for every hosted agent: take, step, compute, publish."""
         scheduled, self.next_tick_ns = self.next_tick_ns, next_tick_ns(now, self.next_tick_ns, self.dt_ns)
-        self.tick_lateness.add(now - scheduled)
+        if self._in_experiment(now):
+            self.tick_lateness.add(now - scheduled)
         if self.clock is None or not self.clock.finished:
             started = take(self.start_sub)
             if started is not None:
                 self._on_start(started[0])
+        measuring = self._in_experiment(now)
         for slot, subscription in enumerate(self.remote_subs):
             taken = take_latest(subscription)
             if taken is not None:
                 value, source_ns, received_ns = taken
                 self.remote_values[slot] = value
                 self.remote_heard_ns[slot] = received_ns
-                self.hop_latency.add(received_ns - source_ns)
+                if measuring:
+                    self.hop_latency.add(received_ns - source_ns)
         clock = self.clock
         if clock is not None and now >= clock.anchor_ns - self.dt_ns // 2 and not self.finished:
             steps = clock.advance(now)
@@ -193,6 +196,11 @@ class AgentHostNode(Node):
             self.final_status_sent = self.finished
             self.next_status_ns = now + STATUS_PERIOD_NS
             self._publish_status(now)
+
+    def _in_experiment(self, now: int) -> bool:
+        """Between the start and the last step: the window the latency figures describe."""
+        clock = self.clock
+        return clock is not None and not clock.finished and now >= clock.anchor_ns - self.dt_ns // 2
 
     def _control_inputs(self, now: int) -> np.ndarray:
         m = len(self.agent_ids)

@@ -11,9 +11,9 @@ The default loop (``loop: paced``) sleeps until the next tick itself and
 serves the node's ROS services at 10 Hz: no executor wake-up, timer or
 callback per message.  ``loop: executor`` with ``read_mode: callback`` is the
 classic rclpy design (a timer and a callback per message), kept as the
-benchmarks' baseline.  The one-hop latency of every sample taken (DDS source
-timestamp to reception) and the lateness of every wake-up are kept in
-histograms and reported in the final status.
+benchmarks' baseline.  The one-hop latency of every sample taken during the
+experiment (DDS source timestamp to reception) and the lateness of every
+wake-up are kept in histograms and reported in the final status.
 
 Before the common start time (``/ftrc/start``) the agent holds its initial
 state and publishes it, so that its out-neighbours can report discovery.
@@ -157,15 +157,22 @@ class AgentNode(Node):
             self.next_tick_ns = next_tick_ns(time.time_ns(), anchor, self.dt_ns)
             self.get_logger().info(f'start time {start} ns ({(start - time.time_ns()) / 1e9:+.3f} s from now)')
 
-    def _take_latest(self) -> None:
+    def _in_experiment(self, now: int) -> bool:
+        """Between the start and the last step: the window the latency figures describe."""
+        clock = self.clock
+        return clock is not None and not clock.finished and now >= clock.anchor_ns - self.dt_ns // 2
+
+    def _take_latest(self, now: int) -> None:
         """Tick mode: the newest sample of each in-edge, straight from the middleware."""
+        measuring = self._in_experiment(now)
         for slot, subscription in enumerate(self.subscriptions_by_slot):
             taken = take_latest(subscription)
             if taken is not None:
                 value, source_ns, received_ns = taken
                 self.latest[slot] = value
                 self.heard_ns[slot] = received_ns
-                self.hop_latency.add(received_ns - source_ns)
+                if measuring:
+                    self.hop_latency.add(received_ns - source_ns)
 
     def close(self) -> None:
         """Destroy the inbox node (tick mode)."""
@@ -184,9 +191,10 @@ class AgentNode(Node):
                 taken = take(self.start_sub)
                 if taken is not None:
                     self._on_start(taken[0])
-            self.tick_lateness.add(now - scheduled)
+            if self._in_experiment(now):
+                self.tick_lateness.add(now - scheduled)
         if self.inbox is not self:
-            self._take_latest()
+            self._take_latest(now)
         clock = self.clock
         if clock is not None and now >= clock.anchor_ns - self.dt_ns // 2 and not self.finished:
             steps = clock.advance(now)
