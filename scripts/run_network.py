@@ -250,14 +250,22 @@ def spawn_network(group: ProcessGroup, plans: Sequence[NodePlan], out: Path, *, 
 # --- the run ----------------------------------------------------------------------------------------
 
 class Runner:
-    """The runner's own ROS node: watches statuses and V, announces the start."""
+    """The runner's own ROS node: watches statuses and V, announces the start.
+
+    Nothing is dispatched by an executor: :meth:`spin` takes every sample that
+    arrived from each subscription.  With 800 agents an executor's
+    ``spin_once`` (a wait set of 800 subscriptions, one callback per call)
+    fell so far behind that the final statuses of 71 agents never arrived.
+    """
 
     def __init__(self, scenario: Scenario, run_id: str) -> None:
         import rclpy
         from rclpy.node import Node
         from std_msgs.msg import Float64, Header, String
 
-        from ftrc_agent.ros_common import START_QOS, STATUS_QOS
+        from ftrc_agent.ros_common import START_QOS, STATUS_QOS, take
+
+        self.take = take
 
         self.rclpy = rclpy
         rclpy.init(args=['run_network'], signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
@@ -269,14 +277,15 @@ class Runner:
         self.first_ready: dict[str, float] = {}
         self.v: float | None = None
         self.start_pub = self.node.create_publisher(Header, topics.START_TOPIC, START_QOS)
+        self.status_subs = []
         for agent in range(1, scenario.n + 1):
             label = f'adversary {agent}' if agent in scenario.adversary_ids else f'agent {agent}'
-            self.node.create_subscription(String, topics.status_topic(agent),
-                                          lambda msg, label=label: self._on_status(label, msg), STATUS_QOS)
-        self.node.create_subscription(String, topics.MONITOR_STATUS_TOPIC,
-                                      lambda msg: self._on_status('monitor', msg), STATUS_QOS)
-        self.node.create_subscription(Float64, topics.MONITOR_V_TOPIC, self._on_v, STATUS_QOS)
-        self.start_sub = self.node.create_subscription(Header, topics.START_TOPIC, self._on_start, START_QOS)
+            self.status_subs.append(
+                (label, self.node.create_subscription(String, topics.status_topic(agent), _ignore, STATUS_QOS)))
+        self.status_subs.append(
+            ('monitor', self.node.create_subscription(String, topics.MONITOR_STATUS_TOPIC, _ignore, STATUS_QOS)))
+        self.v_sub = self.node.create_subscription(Float64, topics.MONITOR_V_TOPIC, _ignore, STATUS_QOS)
+        self.start_sub = self.node.create_subscription(Header, topics.START_TOPIC, _ignore, START_QOS)
         self.start_ns: int | None = None
 
     def _on_status(self, label: str, msg: object) -> None:
@@ -298,13 +307,26 @@ class Runner:
         stamp = msg.stamp  # type: ignore[attr-defined]
         self.start_ns = stamp.sec * 1_000_000_000 + stamp.nanosec
 
+    def _drain(self) -> None:
+        """Take every sample that arrived since the last call."""
+        take = self.take
+        for label, subscription in self.status_subs:
+            while (taken := take(subscription)) is not None:
+                self._on_status(label, taken[0])
+        while (taken := take(self.v_sub)) is not None:
+            self._on_v(taken[0])
+        while (taken := take(self.start_sub)) is not None:
+            self._on_start(taken[0])
+
     def spin(self, seconds: float) -> None:
+        """Watch the network for ``seconds`` (at least one pass)."""
         deadline = time.monotonic() + seconds
         while True:
+            self._drain()
             remaining = deadline - time.monotonic()
             if remaining <= 0:
                 return
-            self.rclpy.spin_once(self.node, timeout_sec=min(remaining, 0.05))
+            time.sleep(min(remaining, 0.05))  # statuses come at 2 Hz, 10 deep: nothing is lost
 
     def announce_start(self, lead_s: float) -> int:
         start_ns = time.time_ns() + int(lead_s * 1e9)
@@ -315,6 +337,10 @@ class Runner:
         self.start_ns = start_ns
         return start_ns
 
+
+
+def _ignore(_msg: object) -> None:
+    """Callback of subscriptions that are only taken from, never spun."""
 
 
 class Interrupted(Exception):

@@ -141,6 +141,9 @@ node.create_subscription(Float64, '/ftrc/monitor/v', lambda m: values.append(m.d
 deadline = time.monotonic() + 30
 while time.monotonic() < deadline and len(values) < 20:
     rclpy.spin_once(node, timeout_sec=0.1)
+# Node names come from ros_discovery_info, which may trail the endpoints: wait for the hosts.
+while time.monotonic() < deadline + 20 and not {'agents_1_8', 'agents_9_15'} <= set(node.get_node_names()):
+    rclpy.spin_once(node, timeout_sec=0.1)
 print(json.dumps({'v': values, 'topics': [name for name, _ in node.get_topic_names_and_types()],
                   'nodes': node.get_node_names()}))
 '''
