@@ -396,15 +396,15 @@ def main(args: argparse.Namespace) -> int:
     died: list[dict[str, object]] = []
     result = 1
     try:
-        # Discovery is timed from the first spawn: process start-up is part of it.
+        # The runner's own node first, so that its start-up does not compete with the children's.
+        # Discovery is timed from the first spawn: the children's start-up is part of it.
+        runner = Runner(scenario, run_id)
         began = time.monotonic()
         children = spawn_network(group, plans, out, scenario=scenario, nodes_per_process=args.nodes_per_process,
                                  python=sys.executable)
         (out / 'processes.json').write_text(json.dumps(
             [{'label': c.label, 'pid': c.pid, 'log': str(c.log_path)} for c in children], indent=2), encoding='utf-8')
         say(f'run: started {len(children)} processes (pids {", ".join(str(c.pid) for c in children)})', flush=True)
-        runner = Runner(scenario, run_id)
-        runner_ready = time.monotonic()
         expected = {f'agent {i}' for i in scenario.normal_ids} | {f'adversary {k}' for k in scenario.adversary_ids}
         if leader:
             expected.add('monitor')
@@ -448,7 +448,6 @@ def main(args: argparse.Namespace) -> int:
         say(f'run: network connected in {discovery_s:.2f} s', flush=True)
         discovery_profile = {
             'from': 'the first child process spawned',
-            'runner_ready_s': runner_ready - began,
             'first_status_s': {label: t - began for label, t in sorted(runner.first_heard.items())},
             'ready_s': {label: t - began for label, t in sorted(runner.first_ready.items())},
         }

@@ -171,7 +171,7 @@ class AdversaryNode(Node):
             if claimed is None:
                 self.silent_outputs += 1
                 continue
-            self.msg.data = float(self.g(claimed)) if math.isfinite(claimed) else claimed
+            self.msg.data = self.g.scalar(claimed) if math.isfinite(claimed) else claimed
             publisher.publish(self.msg)
             self.sent += 1
         if own_state is not None:

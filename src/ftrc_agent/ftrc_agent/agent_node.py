@@ -220,7 +220,7 @@ class AgentNode(Node):
                     for value, heard in zip(self.latest, self.heard_ns, strict=True)]
         self.stale_values += sum(1 for heard in self.heard_ns if now - heard > self.stale_ns)
         if self.protocol is Protocol.FTRC:
-            own_value = float(self.g(self.x))
+            own_value = self.g.scalar(self.x)
         else:
             own_value = self.x
         u, result = control_input(self.protocol, own_value=own_value, received=received, f=self.f,
@@ -229,7 +229,7 @@ class AgentNode(Node):
         return u
 
     def _publish(self, x: float) -> None:
-        self.g_msg.data = float(self.g(x)) if self.protocol is Protocol.FTRC else x
+        self.g_msg.data = self.g.scalar(x) if self.protocol is Protocol.FTRC else x
         self.state_msg.data = x
         self.g_pub.publish(self.g_msg)
         self.state_pub.publish(self.state_msg)

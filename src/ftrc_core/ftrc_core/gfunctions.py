@@ -55,6 +55,21 @@ class GFunction:
             result = result * values + c
         return result
 
+    def scalar(self, x: float) -> float:
+        """g of one float, in plain Python: the same operations as :meth:`__call__`, bit for bit.
+
+        The live agent evaluates g twice per tick; a numpy call on a scalar costs more
+        than the arithmetic.
+
+        >>> g = make_g('paper')
+        >>> all(g.scalar(x) == float(g(x)) for x in (-7.3, 0.0, 1e-3, 12.5, 1e5))
+        True
+        """
+        result = 0.0
+        for c in reversed(self.coefficients):
+            result = result * x + c
+        return result
+
     def inverse(self, y: np.ndarray | float) -> np.ndarray:
         """Solve ``g(x) = y`` for x by vectorized bisection to machine precision.
 
