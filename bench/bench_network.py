@@ -123,6 +123,10 @@ def run(case: Case, domain: int) -> dict[str, object]:
         'rss_total_mib': resources['rss_mib_total'],
         'rss_per_agent_process_mib': statistics.median(agent_rss) if agent_rss else None,
         'discovery_s': summary['discovery_s'],
+        # The slowest nodes to be ready and what they were waiting for (summary.json's profile).
+        'discovery_last_ready': sorted(summary.get('discovery_profile', {}).get('ready_s', {}).items(),
+                                       key=lambda item: item[1])[-2:],
+        'discovery_last_missing': summary.get('discovery_profile', {}).get('last_missing', {}),
         't_consensus_s': summary['t_consensus_s'],
         'simulated_t_consensus_s': summary['simulated']['t_consensus_s'],
         'consensus_reached': summary['consensus_reached'],

@@ -226,7 +226,8 @@ def spawn_network(group: ProcessGroup, plans: Sequence[NodePlan], out: Path, *, 
     children = []
     module = {'agent': 'ftrc_agent.agent_node', 'adversary': 'ftrc_adversary.adversary_node',
               'monitor': 'ftrc_monitor.monitor_node', 'agent_host': 'ftrc_agent.agent_host'}
-    singles: list[NodePlan] = []
+    # The monitor starts slowest (bag, 30+ subscriptions) and must hear everyone: it goes first.
+    singles: list[NodePlan] = sorted(others, key=lambda plan: plan.role != 'monitor')
     if nodes_per_process > 1:
         # Hosts follow the scenario's grouping, so that split runners (--only) agree on names.
         for members in agent_groups(scenario, nodes_per_process):
@@ -235,7 +236,6 @@ def spawn_network(group: ProcessGroup, plans: Sequence[NodePlan], out: Path, *, 
                 singles.append(host_plan(host_name(members), chosen))
     else:
         singles.extend(agents.values())
-    singles.extend(others)
     for plan in singles:
         params = write_params(params_dir / f'{plan.name}.yaml', [plan])
         command = [python, '-m', module[plan.role], '--ros-args', '-r', f'__node:={plan.name}',
@@ -275,6 +275,7 @@ class Runner:
         self.statuses: dict[str, dict[str, object]] = {}
         self.first_heard: dict[str, float] = {}
         self.first_ready: dict[str, float] = {}
+        self.last_missing: dict[str, list[str]] = {}
         self.v: float | None = None
         self.start_pub = self.node.create_publisher(Header, topics.START_TOPIC, START_QOS)
         self.status_subs = []
@@ -299,6 +300,8 @@ class Runner:
         self.first_heard.setdefault(label, now)
         if status.get('ready'):
             self.first_ready.setdefault(label, now)
+        elif label not in self.first_ready:
+            self.last_missing[label] = list(status.get('missing') or [])  # type: ignore[arg-type]
 
     def _on_v(self, msg: object) -> None:
         self.v = float(msg.data)  # type: ignore[attr-defined]
@@ -450,6 +453,9 @@ def main(args: argparse.Namespace) -> int:
             'from': 'the first child process spawned',
             'first_status_s': {label: t - began for label, t in sorted(runner.first_heard.items())},
             'ready_s': {label: t - began for label, t in sorted(runner.first_ready.items())},
+            # What the last three nodes to be ready were still waiting for in their last status before.
+            'last_missing': {label: runner.last_missing.get(label, [])
+                             for label in sorted(runner.first_ready, key=runner.first_ready.__getitem__)[-3:]},
         }
 
         # Phase 2: the common start.
