@@ -5,7 +5,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ftrc_core.timing import BIN_NS, LatencyHistogram, StepClock, merged, next_tick_ns, phase_offset_ns
+from ftrc_core.timing import (
+    BIN_NS,
+    LatencyHistogram,
+    StepClock,
+    TickSchedule,
+    merged,
+    next_tick_ns,
+    phase_offset_ns,
+)
 
 
 @pytest.mark.parametrize('seed', [0, 1, 2])
@@ -83,3 +91,24 @@ def test_a_stall_is_counted_and_integrated_one_step_at_a_time():
     wide = StepClock(dt_ns=dt, total_steps=100, anchor_ns=0, max_catch_up=5)
     assert wide.advance(20 * dt) == 5
     assert clock.advance(10**12) == 1 and clock.finished and clock.step == 100
+
+
+def test_the_schedule_measures_only_the_experiment_and_adopts_a_start_once():
+    dt = 10_000_000
+    schedule = TickSchedule(dt_ns=dt, total_steps=3, phase_ns=2_500_000, now_ns=0)
+    assert schedule.next_tick_ns == 2_500_000
+    schedule.record_hop(0, 900_000, now_ns=1_000)  # before any start: not counted
+    assert schedule.start(100 * dt, now_ns=50 * dt) and not schedule.start(100 * dt, now_ns=60 * dt)
+    assert (schedule.next_tick_ns - 2_500_000) % dt == 0  # still on this node's phase
+    anchor = 100 * dt + 2_500_000
+    schedule.record_hop(0, 900_000, now_ns=anchor)
+    assert schedule.hop_latency.count == 1
+    for k in range(4):
+        schedule.next_tick_ns = anchor + k * dt
+        schedule.begin_tick(anchor + k * dt + 1_000)
+        schedule.clock.advance(anchor + k * dt + 1_000)
+    assert schedule.finished and schedule.tick_lateness.count == 4  # wakes of steps 0..3
+    schedule.begin_tick(anchor + 4 * dt)
+    assert schedule.tick_lateness.count == 4  # after the last step: not counted
+    schedule.record_hop(0, 900_000, now_ns=anchor + 10 * dt)
+    assert schedule.hop_latency.count == 1

@@ -39,7 +39,7 @@ from ftrc_agent.ros_common import (
 from ftrc_core import topics
 from ftrc_core.gfunctions import PAPER_COEFFICIENTS, make_g
 from ftrc_core.signals import compile_signal, validate_signal
-from ftrc_core.timing import next_tick_ns
+from ftrc_core.timing import TickSchedule
 
 PARAMETERS = (
     ('agent_id', 1, "this adversary's agent id k"),
@@ -97,7 +97,9 @@ class AdversaryNode(Node):
         if self.loop not in ('paced', 'executor'):
             raise ValueError(f"adversary {self.agent_id}: loop must be 'paced' or 'executor', got {self.loop!r}")
         self.phase_ns = int(float(p['tick_phase']) % 1.0 * self.dt_ns)
-        self.next_tick_ns = next_tick_ns(time.time_ns(), self.phase_ns, self.dt_ns)
+        # The agents' grid; the adversary's step k is due at start + phase + k dt like theirs.
+        self.schedule = TickSchedule(dt_ns=self.dt_ns, total_steps=self.total_steps, phase_ns=self.phase_ns,
+                                     now_ns=time.time_ns())
         self.next_status_ns = 0
         # Subscriptions the tick takes from (paced loop) live on an inbox node nobody spins.
         self.inbox = (rclpy.create_node(f'{node_name}_inbox', namespace=namespace, context=self.context,
@@ -111,7 +113,6 @@ class AdversaryNode(Node):
         self.state_pub = self.create_publisher(Float64, topics.state_topic(self.agent_id), VALUE_PUB_QOS)
         self.status_pub = self.create_publisher(String, topics.status_topic(self.agent_id), STATUS_QOS)
         self.start_sub = self.inbox.create_subscription(Header, topics.START_TOPIC, self._on_start, START_QOS)
-        self.start_ns: int | None = None
         self.run_id = ''
         self.silent_outputs = 0
         self.sent = 0
@@ -124,10 +125,8 @@ class AdversaryNode(Node):
 
     def _on_start(self, msg: Header) -> None:
         start = msg.stamp.sec * 1_000_000_000 + msg.stamp.nanosec
-        if start != self.start_ns:
-            self.start_ns = start
+        if self.schedule.start(start, now_ns=time.time_ns()):
             self.run_id = msg.frame_id
-            self.next_tick_ns = next_tick_ns(time.time_ns(), start + self.phase_ns, self.dt_ns)
 
     def close(self) -> None:
         """Destroy the inbox node (paced loop)."""
@@ -136,11 +135,11 @@ class AdversaryNode(Node):
 
     def next_wakeup_ns(self) -> int:
         """When the paced loop must call :meth:`wake` next [ns, system clock]."""
-        return self.next_tick_ns
+        return self.schedule.next_tick_ns
 
     def wake(self, now: int) -> None:
         """One publishing tick (and a status every 0.5 s)."""
-        self.next_tick_ns = next_tick_ns(now, self.next_tick_ns, self.dt_ns)
+        self.schedule.begin_tick(now)
         if self.inbox is not self:
             taken = take(self.start_sub)
             if taken is not None:
@@ -155,12 +154,13 @@ class AdversaryNode(Node):
             self._publish_status()
 
     def _tick(self, now: int) -> None:
-        if self.start_ns is None or now < self.start_ns:
+        start_ns = self.schedule.start_ns
+        if start_ns is None or now < start_ns:
             # Before the start every adversary looks normal: it publishes its initial state.
             self._send_all([self.initial_state] * len(self.signals), self.initial_state)
             return
         # Step k is due at start + phase + k dt, the agents' grid.
-        step = max(0, min((now - self.start_ns - self.phase_ns + self.dt_ns // 2) // self.dt_ns, self.total_steps))
+        step = max(0, min((now - start_ns - self.phase_ns + self.dt_ns // 2) // self.dt_ns, self.total_steps))
         t = step * self.dt_s
         heard = self.heard if self.heard.size else None
         claims = [signal.value(step, t, heard) for signal in self.signals]
@@ -181,7 +181,7 @@ class AdversaryNode(Node):
     def _publish_status(self) -> None:
         self.status_pub.publish(String(data=status_json(
             role='adversary', agent=self.agent_id, kind=self.kind, run=self.run_id, ready=True,
-            started=self.start_ns is not None and time.time_ns() >= self.start_ns, sent=self.sent,
+            started=self.schedule.start_ns is not None and time.time_ns() >= self.schedule.start_ns, sent=self.sent,
             silent_outputs=self.silent_outputs, models=[s.model for s in self.signals],
         )))
 

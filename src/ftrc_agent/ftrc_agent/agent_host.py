@@ -26,10 +26,11 @@ from rclpy.node import Node
 from std_msgs.msg import Float64, Header, String
 
 from ftrc_core import topics
-from ftrc_core.gfunctions import PAPER_COEFFICIENTS, make_g
 from ftrc_core.protocol import Protocol, control_inputs_vectorized
-from ftrc_core.timing import LatencyHistogram, StepClock, next_tick_ns
+from ftrc_core.timing import TickSchedule
 
+from .agent_node import PARAMETERS as AGENT_PARAMETERS
+from .agent_node import ControlSettings
 from .ros_common import (
     START_QOS,
     STATUS_QOS,
@@ -42,20 +43,16 @@ from .ros_common import (
     take_latest,
 )
 
+#: The agent's own parameters that a host shares among its agents.
+SHARED = ('f', 'alpha', 'g_coefficients', 'protocol', 'rate_hz', 'duration_s', 'stale_after_s', 'tick_phase',
+          'max_catch_up_steps')
+
 PARAMETERS = (
     ('agent_ids', [1], 'ids of the hosted agents (1-based, as in the paper)'),
     ('in_topics', [''], "every hosted agent's in-edge topics, concatenated in agent_ids order"),
     ('in_counts', [0], 'how many of in_topics belong to each hosted agent'),
     ('initial_states', [0.0], 'x_i(0) of each hosted agent'),
-    ('f', 2, 'F of the F-local model'),
-    ('alpha', 10.0, 'gain alpha of eq. (3) [state units / s]'),
-    ('g_coefficients', list(PAPER_COEFFICIENTS), 'g as polynomial coefficients c0, c1, ... (odd, non-negative)'),
-    ('protocol', 'ftrc', 'update law: ftrc (eq. 3), arcp or linear'),
-    ('rate_hz', 100.0, 'control rate [Hz]'),
-    ('duration_s', 10.0, 'integrate for this long after the start time, then hold [s]'),
-    ('stale_after_s', 0.5, 'an in-edge not heard for this long counts as silent [s]'),
-    ('tick_phase', 0.0, "this node's offset on the network's tick grid, as a fraction of the period [0, 1)"),
-    ('max_catch_up_steps', 1, 'most Euler steps taken in one tick after missed periods'),
+    *(spec for spec in AGENT_PARAMETERS if spec[0] in SHARED),
 )
 
 #: Status messages are published this often [ns].
@@ -78,16 +75,7 @@ class AgentHostNode(Node):
             raise ValueError(f'{node_name}: {len(self.agent_ids)} agents but {len(counts)} in_counts, '
                              f'{len(initial)} initial_states and {len(in_topics)} in_topics (sum of in_counts '
                              f'{sum(counts)})')
-        self.f = int(p['f'])
-        self.alpha = float(p['alpha'])
-        self.protocol = Protocol(p['protocol'])
-        self.g = make_g({'polynomial': list(p['g_coefficients'])})
-        self.dt_s = 1.0 / float(p['rate_hz'])
-        self.dt_ns = int(round(1e9 * self.dt_s))
-        self.total_steps = int(round(float(p['duration_s']) / self.dt_s))
-        self.stale_ns = int(1e9 * float(p['stale_after_s']))
-        self.max_catch_up = max(1, int(p['max_catch_up_steps']))
-        self.phase_ns = int(float(p['tick_phase']) % 1.0 * self.dt_ns)
+        self.control = ControlSettings.from_parameters(p)
         m = len(self.agent_ids)
         self.x = np.asarray(initial, dtype=np.float64)
         self.u = np.zeros(m)
@@ -113,8 +101,8 @@ class AgentHostNode(Node):
         self.remote_values = self.values[m:m + len(remote_topics)]
         self.remote_heard_ns = np.zeros(len(remote_topics), dtype=np.int64)
 
-        self.start_ns: int | None = None
-        self.clock: StepClock | None = None
+        self.schedule = TickSchedule(dt_ns=self.control.dt_ns, total_steps=self.control.total_steps, phase_ns=self.control.phase_ns,
+                                     now_ns=time.time_ns(), max_catch_up=self.control.max_catch_up)
         self.finished = False
         self.final_status_sent = False
         self.ready = False
@@ -122,9 +110,6 @@ class AgentHostNode(Node):
         self.stale_values = 0
         self.dropped_non_finite = 0
         self.run_id = ''
-        self.hop_latency = LatencyHistogram()
-        self.tick_lateness = LatencyHistogram()
-        self.next_tick_ns = next_tick_ns(time.time_ns(), self.phase_ns, self.dt_ns)
         self.next_status_ns = 0
 
         self.g_pubs = [self.create_publisher(Float64, topics.g_topic(a), VALUE_PUB_QOS) for a in self.agent_ids]
@@ -146,42 +131,33 @@ class AgentHostNode(Node):
 
     def next_wakeup_ns(self) -> int:
         """When the paced loop must call :meth:`wake` next [ns, system clock]."""
-        return self.next_tick_ns
+        return self.schedule.next_tick_ns
 
     def _on_start(self, msg: Header) -> None:
         start = msg.stamp.sec * 1_000_000_000 + msg.stamp.nanosec
-        if self.start_ns != start:
-            self.start_ns = start
+        if self.schedule.start(start, now_ns=time.time_ns()):
             self.run_id = msg.frame_id
-            anchor = start + self.phase_ns
-            self.clock = StepClock(dt_ns=self.dt_ns, total_steps=self.total_steps, anchor_ns=anchor,
-                                   max_catch_up=self.max_catch_up)
-            self.next_tick_ns = next_tick_ns(time.time_ns(), anchor, self.dt_ns)
             self.get_logger().info(f'start time {start} ns ({(start - time.time_ns()) / 1e9:+.3f} s from now)')
 
     def wake(self, now: int) -> None:
         """One tick for every hosted agent: take, step, compute, publish."""
-        scheduled, self.next_tick_ns = self.next_tick_ns, next_tick_ns(now, self.next_tick_ns, self.dt_ns)
-        if self._in_experiment(now):
-            self.tick_lateness.add(now - scheduled)
-        if self.clock is None or not self.clock.finished:
+        self.schedule.begin_tick(now)
+        if not self.schedule.finished:
             started = take(self.start_sub)
             if started is not None:
                 self._on_start(started[0])
-        measuring = self._in_experiment(now)
         for slot, subscription in enumerate(self.remote_subs):
             taken = take_latest(subscription)
             if taken is not None:
                 value, source_ns, received_ns = taken
                 self.remote_values[slot] = value
                 self.remote_heard_ns[slot] = received_ns
-                if measuring:
-                    self.hop_latency.add(received_ns - source_ns)
-        clock = self.clock
-        if clock is not None and now >= clock.anchor_ns - self.dt_ns // 2 and not self.finished:
+                self.schedule.record_hop(source_ns, received_ns, now)
+        clock = self.schedule.clock
+        if clock is not None and now >= clock.anchor_ns - self.control.dt_ns // 2 and not self.finished:
             steps = clock.advance(now)
             if steps:
-                self.x += self.u * (self.dt_s * steps)
+                self.x += self.u * (self.control.dt_s * steps)
             if clock.finished:
                 self.finished = True
             else:
@@ -197,27 +173,22 @@ class AgentHostNode(Node):
             self.next_status_ns = now + STATUS_PERIOD_NS
             self._publish_status(now)
 
-    def _in_experiment(self, now: int) -> bool:
-        """Between the start and the last step: the window the latency figures describe."""
-        clock = self.clock
-        return clock is not None and not clock.finished and now >= clock.anchor_ns - self.dt_ns // 2
-
     def _control_inputs(self, now: int) -> np.ndarray:
         m = len(self.agent_ids)
-        own = self.x if self.protocol is not Protocol.FTRC else self.g(self.x)
+        own = self.x if self.control.protocol is not Protocol.FTRC else self.control.g(self.x)
         self.values[:m] = own
-        stale = (now - self.remote_heard_ns) > self.stale_ns
+        stale = (now - self.remote_heard_ns) > self.control.stale_ns
         self.stale_values += int(stale.sum())
         received = self.values[self.table]
         self.dropped_non_finite += int((~np.isfinite(received) & (self.table != self.nan_slot)).sum())
         if stale.any():
             stale_slots = np.flatnonzero(stale) + m
             received[np.isin(self.table, stale_slots)] = np.nan
-        return control_inputs_vectorized(self.protocol, np.asarray(own, dtype=np.float64), received, self.f,
-                                         self.alpha, overwrite_received=True)
+        return control_inputs_vectorized(self.control.protocol, np.asarray(own, dtype=np.float64), received, self.control.f,
+                                         self.control.alpha, overwrite_received=True)
 
     def _publish(self) -> None:
-        g_values = self.g(self.x) if self.protocol is Protocol.FTRC else self.x
+        g_values = self.control.g(self.x) if self.control.protocol is Protocol.FTRC else self.x
         msg = self.msg
         for publisher, value in zip(self.g_pubs, g_values.tolist(), strict=True):
             msg.data = value
@@ -228,23 +199,25 @@ class AgentHostNode(Node):
 
     def _publish_status(self, now: int) -> None:
         elapsed_s = 0.0
-        if self.start_ns is not None and now > self.start_ns:
-            elapsed_s = min(now - self.start_ns, self.total_steps * self.dt_ns) / 1e9
-        clock = self.clock
+        start_ns = self.schedule.start_ns
+        if start_ns is not None and now > start_ns:
+            elapsed_s = min(now - start_ns, self.control.total_steps * self.control.dt_ns) / 1e9
+        clock = self.schedule.clock
         heard = {t for t, h in zip(self.remote_topics, self.remote_heard_ns.tolist(), strict=True) if h}
         fields: dict[str, object] = {}
         if self.finished:
-            fields = {'hop_latency': self.hop_latency.to_sparse(), 'tick_lateness': self.tick_lateness.to_sparse()}
+            fields = {'hop_latency': self.schedule.hop_latency.to_sparse(),
+                      'tick_lateness': self.schedule.tick_lateness.to_sparse()}
         for index, agent in enumerate(self.agent_ids):
             missing = [t for t in self.in_topics_of[index] if t in self.remote_topics and t not in heard]
             self.status_pubs[index].publish(String(data=status_json(
                 role='agent', agent=agent, host=self.get_name(), run=self.run_id, ready=not missing,
-                missing=missing, started=self.start_ns is not None and now >= self.start_ns,
+                missing=missing, started=start_ns is not None and now >= start_ns,
                 finished=self.finished, x=float(self.x[index]), updates=self.updates, elapsed_s=elapsed_s,
                 achieved_rate_hz=self.updates / elapsed_s if elapsed_s > 0 else 0.0,
                 late_tick_fraction=clock.late_fraction if clock is not None else 0.0,
                 dropped_non_finite=self.dropped_non_finite, stale_values=self.stale_values,
-                hop_latency_ms=self.hop_latency.summary(), loop='paced', read_mode='tick',
+                hop_latency_ms=self.schedule.hop_latency.summary(), loop='paced', read_mode='tick',
                 # The host's histograms travel once, with its first agent.
                 **(fields if index == 0 else {}),
             )))

@@ -30,16 +30,19 @@ from __future__ import annotations
 import math
 import sys
 import time
+from collections.abc import Mapping
+from dataclasses import dataclass
 from functools import partial
+from typing import Any
 
 import rclpy
 from rclpy.node import Node
 from std_msgs.msg import Float64, Header, String
 
 from ftrc_core import topics
-from ftrc_core.gfunctions import PAPER_COEFFICIENTS, make_g
+from ftrc_core.gfunctions import PAPER_COEFFICIENTS, GFunction, make_g
 from ftrc_core.protocol import Protocol, control_input
-from ftrc_core.timing import LatencyHistogram, StepClock, next_tick_ns
+from ftrc_core.timing import TickSchedule
 
 from .ros_common import (
     START_QOS,
@@ -76,6 +79,34 @@ PARAMETERS = (
 STATUS_PERIOD_NS = 500_000_000
 
 
+@dataclass(frozen=True, slots=True)
+class ControlSettings:
+    """The control-law and timing parameters an agent node and an agent host share."""
+
+    f: int
+    alpha: float
+    protocol: Protocol
+    g: GFunction
+    dt_s: float
+    dt_ns: int
+    total_steps: int
+    stale_ns: int
+    max_catch_up: int
+    phase_ns: int
+
+    @classmethod
+    def from_parameters(cls, p: Mapping[str, Any]) -> ControlSettings:
+        """From declared ROS parameters (see PARAMETERS)."""
+        dt_s = 1.0 / float(p['rate_hz'])
+        dt_ns = int(round(1e9 * dt_s))
+        return cls(f=int(p['f']), alpha=float(p['alpha']), protocol=Protocol(p['protocol']),
+                   g=make_g({'polynomial': list(p['g_coefficients'])}), dt_s=dt_s, dt_ns=dt_ns,
+                   total_steps=int(round(float(p['duration_s']) / dt_s)),
+                   stale_ns=int(1e9 * float(p['stale_after_s'])),
+                   max_catch_up=max(1, int(p['max_catch_up_steps'])),
+                   phase_ns=int(float(p['tick_phase']) % 1.0 * dt_ns))
+
+
 class AgentNode(Node):
     """A normal agent applying FTRC-P (Algorithm 1) to the values of its in-edges."""
 
@@ -84,16 +115,7 @@ class AgentNode(Node):
         p = declare(self, PARAMETERS)
         self.agent_id = int(p['agent_id'])
         self.in_topics = [t for t in p['in_topics'] if t]
-        self.f = int(p['f'])
-        self.alpha = float(p['alpha'])
-        self.protocol = Protocol(p['protocol'])
-        self.g = make_g({'polynomial': list(p['g_coefficients'])})
-        self.dt_s = 1.0 / float(p['rate_hz'])
-        self.dt_ns = int(round(1e9 * self.dt_s))
-        self.total_steps = int(round(float(p['duration_s']) / self.dt_s))
-        self.stale_ns = int(1e9 * float(p['stale_after_s']))
-        self.max_catch_up = max(1, int(p['max_catch_up_steps']))
-        self.phase_ns = int(float(p['tick_phase']) % 1.0 * self.dt_ns)
+        self.control = ControlSettings.from_parameters(p)
         self.loop = str(p['loop'])
         self.read_mode = str(p['read_mode'])
         if self.loop not in ('paced', 'executor'):
@@ -108,17 +130,14 @@ class AgentNode(Node):
 
         self.latest = [math.nan] * len(self.in_topics)
         self.heard_ns = [0] * len(self.in_topics)
-        self.start_ns: int | None = None
-        self.clock: StepClock | None = None
+        self.schedule = TickSchedule(dt_ns=self.control.dt_ns, total_steps=self.control.total_steps, phase_ns=self.control.phase_ns,
+                                     now_ns=time.time_ns(), max_catch_up=self.control.max_catch_up)
         self.updates = 0
         self.dropped_non_finite = 0
         self.stale_values = 0
         self.finished = False
         self.run_id = ''
-        self.hop_latency = LatencyHistogram()
-        self.tick_lateness = LatencyHistogram()
         self.ready = False
-        self.next_tick_ns = next_tick_ns(time.time_ns(), self.phase_ns, self.dt_ns)
         self.next_status_ns = 0
 
         self.g_pub = self.create_publisher(Float64, topics.g_topic(self.agent_id), VALUE_PUB_QOS)
@@ -139,7 +158,7 @@ class AgentNode(Node):
         self.g_msg = Float64()
         self.state_msg = Float64()
         if self.loop == 'executor':
-            self.timer = self.create_timer(self.dt_s, lambda: self.wake(time.time_ns()))
+            self.timer = self.create_timer(self.control.dt_s, lambda: self.wake(time.time_ns()))
 
     # Callbacks (callback read mode, executor loop): store, nothing else.
     def _on_value(self, slot: int, msg: Float64) -> None:
@@ -148,31 +167,19 @@ class AgentNode(Node):
 
     def _on_start(self, msg: Header) -> None:
         start = msg.stamp.sec * 1_000_000_000 + msg.stamp.nanosec
-        if self.start_ns != start:
-            self.start_ns = start
+        if self.schedule.start(start, now_ns=time.time_ns()):
             self.run_id = msg.frame_id
-            anchor = start + self.phase_ns
-            self.clock = StepClock(dt_ns=self.dt_ns, total_steps=self.total_steps, anchor_ns=anchor,
-                                   max_catch_up=self.max_catch_up)
-            self.next_tick_ns = next_tick_ns(time.time_ns(), anchor, self.dt_ns)
             self.get_logger().info(f'start time {start} ns ({(start - time.time_ns()) / 1e9:+.3f} s from now)')
-
-    def _in_experiment(self, now: int) -> bool:
-        """Between the start and the last step: the window the latency figures describe."""
-        clock = self.clock
-        return clock is not None and not clock.finished and now >= clock.anchor_ns - self.dt_ns // 2
 
     def _take_latest(self, now: int) -> None:
         """Tick mode: the newest sample of each in-edge, straight from the middleware."""
-        measuring = self._in_experiment(now)
         for slot, subscription in enumerate(self.subscriptions_by_slot):
             taken = take_latest(subscription)
             if taken is not None:
                 value, source_ns, received_ns = taken
                 self.latest[slot] = value
                 self.heard_ns[slot] = received_ns
-                if measuring:
-                    self.hop_latency.add(received_ns - source_ns)
+                self.schedule.record_hop(source_ns, received_ns, now)
 
     def close(self) -> None:
         """Destroy the inbox node (tick mode)."""
@@ -181,25 +188,23 @@ class AgentNode(Node):
 
     def next_wakeup_ns(self) -> int:
         """When the paced loop must call :meth:`wake` next [ns, system clock]."""
-        return self.next_tick_ns
+        return self.schedule.next_tick_ns
 
     def wake(self, now: int) -> None:
         """One control tick: take, step, compute, publish."""
-        scheduled, self.next_tick_ns = self.next_tick_ns, next_tick_ns(now, self.next_tick_ns, self.dt_ns)
         if self.loop == 'paced':
-            if self.start_ns is None or self.clock is None or not self.clock.finished:
+            self.schedule.begin_tick(now)
+            if not self.schedule.finished:
                 taken = take(self.start_sub)
                 if taken is not None:
                     self._on_start(taken[0])
-            if self._in_experiment(now):
-                self.tick_lateness.add(now - scheduled)
         if self.inbox is not self:
             self._take_latest(now)
-        clock = self.clock
-        if clock is not None and now >= clock.anchor_ns - self.dt_ns // 2 and not self.finished:
+        clock = self.schedule.clock
+        if clock is not None and now >= clock.anchor_ns - self.control.dt_ns // 2 and not self.finished:
             steps = clock.advance(now)
             if steps:
-                self.x += self.u * self.dt_s * steps
+                self.x += self.u * self.control.dt_s * steps
             if clock.finished:
                 self.finished = True
                 self._publish_status(now)
@@ -216,20 +221,20 @@ class AgentNode(Node):
             self._publish_status(now)
 
     def _control_input(self, now: int) -> float:
-        received = [value if now - heard <= self.stale_ns else math.nan
+        received = [value if now - heard <= self.control.stale_ns else math.nan
                     for value, heard in zip(self.latest, self.heard_ns, strict=True)]
-        self.stale_values += sum(1 for heard in self.heard_ns if now - heard > self.stale_ns)
-        if self.protocol is Protocol.FTRC:
-            own_value = self.g.scalar(self.x)
+        self.stale_values += sum(1 for heard in self.heard_ns if now - heard > self.control.stale_ns)
+        if self.control.protocol is Protocol.FTRC:
+            own_value = self.control.g.scalar(self.x)
         else:
             own_value = self.x
-        u, result = control_input(self.protocol, own_value=own_value, received=received, f=self.f,
-                                  alpha=self.alpha)
+        u, result = control_input(self.control.protocol, own_value=own_value, received=received, f=self.control.f,
+                                  alpha=self.control.alpha)
         self.dropped_non_finite += result.dropped_non_finite
         return u
 
     def _publish(self, x: float) -> None:
-        self.g_msg.data = self.g.scalar(x) if self.protocol is Protocol.FTRC else x
+        self.g_msg.data = self.control.g.scalar(x) if self.control.protocol is Protocol.FTRC else x
         self.state_msg.data = x
         self.g_pub.publish(self.g_msg)
         self.state_pub.publish(self.state_msg)
@@ -237,21 +242,23 @@ class AgentNode(Node):
     def _publish_status(self, now: int) -> None:
         missing = [t for t, heard in zip(self.in_topics, self.heard_ns, strict=True) if heard == 0]
         elapsed_s = 0.0
-        if self.start_ns is not None and now > self.start_ns:
-            elapsed_s = min(now - self.start_ns, self.total_steps * self.dt_ns) / 1e9
-        clock = self.clock
+        start_ns = self.schedule.start_ns
+        if start_ns is not None and now > start_ns:
+            elapsed_s = min(now - start_ns, self.control.total_steps * self.control.dt_ns) / 1e9
+        clock = self.schedule.clock
         fields: dict[str, object] = {}
         if self.finished:
             # The histograms once, at the end: the runner merges them into the run's figures.
-            fields = {'hop_latency': self.hop_latency.to_sparse(), 'tick_lateness': self.tick_lateness.to_sparse()}
+            fields = {'hop_latency': self.schedule.hop_latency.to_sparse(),
+                      'tick_lateness': self.schedule.tick_lateness.to_sparse()}
         self.status_pub.publish(String(data=status_json(
             role='agent', agent=self.agent_id, run=self.run_id, ready=not missing, missing=missing,
-            started=self.start_ns is not None and now >= self.start_ns, finished=self.finished,
+            started=start_ns is not None and now >= start_ns, finished=self.finished,
             x=self.x, updates=self.updates, elapsed_s=elapsed_s,
             achieved_rate_hz=self.updates / elapsed_s if elapsed_s > 0 else 0.0,
             late_tick_fraction=clock.late_fraction if clock is not None else 0.0,
             dropped_non_finite=self.dropped_non_finite, stale_values=self.stale_values,
-            hop_latency_ms=self.hop_latency.summary(), loop=self.loop, read_mode=self.read_mode, **fields,
+            hop_latency_ms=self.schedule.hop_latency.summary(), loop=self.loop, read_mode=self.read_mode, **fields,
         )))
 
 

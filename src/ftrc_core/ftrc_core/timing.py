@@ -183,3 +183,75 @@ class StepClock:
     def late_fraction(self) -> float:
         """Missed periods over periods elapsed (0.0 before the first step)."""
         return self.missed_periods / self.step if self.step else 0.0
+
+
+@dataclass(slots=True)
+class TickSchedule:
+    """Everything a paced node keeps about time: its grid, the start, its steps, its figures.
+
+    The agent node and the agent host share it: the grid is ``phase + k dt``
+    before the start and ``start + phase + k dt`` after it; :meth:`begin_tick`
+    moves to the next grid time and records how late this wake-up was;
+    :meth:`record_hop` records a sample's one-hop latency.  Both histograms
+    cover the experiment only (start to last step).
+
+    Examples
+    --------
+    >>> schedule = TickSchedule(dt_ns=10, total_steps=3, phase_ns=2, now_ns=0)
+    >>> schedule.next_tick_ns
+    2
+    >>> schedule.start(100, now_ns=95), schedule.next_tick_ns
+    (True, 102)
+    >>> schedule.in_experiment(90), schedule.begin_tick(103), schedule.next_tick_ns
+    (False, 102, 112)
+    >>> schedule.tick_lateness.count, schedule.tick_lateness.max_ns
+    (1, 1)
+    """
+
+    dt_ns: int
+    total_steps: int
+    phase_ns: int
+    now_ns: int
+    max_catch_up: int = 1
+    start_ns: int | None = None
+    clock: StepClock | None = None
+    next_tick_ns: int = 0
+    hop_latency: LatencyHistogram = field(default_factory=LatencyHistogram)
+    tick_lateness: LatencyHistogram = field(default_factory=LatencyHistogram)
+
+    def __post_init__(self) -> None:
+        self.next_tick_ns = next_tick_ns(self.now_ns, self.phase_ns, self.dt_ns)
+
+    def start(self, start_ns: int, *, now_ns: int) -> bool:
+        """Adopt a start time; False when it is the one already known."""
+        if self.start_ns == start_ns:
+            return False
+        self.start_ns = start_ns
+        anchor = start_ns + self.phase_ns
+        self.clock = StepClock(dt_ns=self.dt_ns, total_steps=self.total_steps, anchor_ns=anchor,
+                               max_catch_up=self.max_catch_up)
+        self.next_tick_ns = next_tick_ns(now_ns, anchor, self.dt_ns)
+        return True
+
+    @property
+    def finished(self) -> bool:
+        """The last step is taken."""
+        return self.clock is not None and self.clock.finished
+
+    def in_experiment(self, now_ns: int) -> bool:
+        """Between the start (half a period before the first step) and the last step."""
+        clock = self.clock
+        return clock is not None and not clock.finished and now_ns >= clock.anchor_ns - self.dt_ns // 2
+
+    def begin_tick(self, now_ns: int) -> int:
+        """Move to the next grid time after ``now_ns``; return the tick this wake-up served."""
+        scheduled = self.next_tick_ns
+        self.next_tick_ns = next_tick_ns(now_ns, scheduled, self.dt_ns)
+        if self.in_experiment(now_ns):
+            self.tick_lateness.add(now_ns - scheduled)
+        return scheduled
+
+    def record_hop(self, source_ns: int, received_ns: int, now_ns: int) -> None:
+        """One taken sample's one-hop latency (during the experiment only)."""
+        if self.in_experiment(now_ns):
+            self.hop_latency.add(received_ns - source_ns)
