@@ -24,6 +24,7 @@ from pathlib import Path
 from ftrc_cli.common import CliError, run, use_workspace
 
 from ftrc_core import topics
+from ftrc_core.timing import stamp_ns
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -93,7 +94,7 @@ def main(args: argparse.Namespace) -> int:
                     time.sleep(min(delay / 1e9, 0.05))
                 if topic == topics.START_TOPIC:
                     header = deserialize_message(raw, classes[topic])
-                    start = header.stamp.sec * 1_000_000_000 + header.stamp.nanosec
+                    start = stamp_ns(header.stamp)
                     start = first_ns + int((start - first_ns) / args.rate) + shift_ns
                     header.stamp.sec, header.stamp.nanosec = divmod(start, 1_000_000_000)
                     raw = serialize_message(header)

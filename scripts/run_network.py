@@ -51,7 +51,7 @@ from ftrc_core import topics
 from ftrc_core.network import RUNNER_NODE, NodePlan, agent_groups, host_name, host_plan, plan_network
 from ftrc_core.scenario import Scenario
 from ftrc_core.simulator import simulate
-from ftrc_core.timing import merged
+from ftrc_core.timing import merged, stamp_ns
 
 
 
@@ -308,7 +308,7 @@ class Runner:
 
     def _on_start(self, msg: object) -> None:
         stamp = msg.stamp  # type: ignore[attr-defined]
-        self.start_ns = stamp.sec * 1_000_000_000 + stamp.nanosec
+        self.start_ns = stamp_ns(stamp)
 
     def _drain(self) -> None:
         """Take every sample that arrived since the last call."""

@@ -12,7 +12,7 @@ from ftrc_core.timing import (
     TickSchedule,
     merged,
     next_tick_ns,
-    phase_offset_ns,
+    phase_ns,
 )
 
 
@@ -74,7 +74,7 @@ def test_the_tick_grid_is_strictly_after_now_and_on_the_anchor_phase():
 
 
 def test_phases_spread_the_nodes_over_one_period():
-    offsets = [phase_offset_ns(i, 15, 5_000_000) for i in range(15)]
+    offsets = [phase_ns(i / 15, 5_000_000) for i in range(15)]
     assert offsets == sorted(offsets) and offsets[0] == 0 and offsets[-1] < 5_000_000
     assert len(set(offsets)) == 15
 

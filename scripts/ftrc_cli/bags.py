@@ -22,6 +22,7 @@ import yaml
 from rosbags.typesys import Stores, get_typestore
 
 from ftrc_core import topics
+from ftrc_core.timing import stamp_ns
 
 SCENARIO_KEY = 'ftrc.scenario'
 
@@ -118,7 +119,7 @@ def read_bag(path: Path) -> BagData:
             except ValueError:
                 pass
         elif msgtype == topics.HEADER and topic == topics.START_TOPIC:
-            bag.start_ns = msg.stamp.sec * 1_000_000_000 + msg.stamp.nanosec
+            bag.start_ns = stamp_ns(msg.stamp)
             bag.run_id = msg.frame_id
     if bag.message_count == 0:
         bag.problems.append('the bag holds no message')

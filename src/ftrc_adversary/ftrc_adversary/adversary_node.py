@@ -21,7 +21,6 @@ import time
 from functools import partial
 
 import numpy as np
-import rclpy
 from rclpy.node import Node
 from std_msgs.msg import Float64, Header, String
 
@@ -30,16 +29,17 @@ from ftrc_agent.ros_common import (
     STATUS_QOS,
     VALUE_PUB_QOS,
     VALUE_SUB_QOS,
+    PacedNodeParts,
+    create_inbox,
     declare,
     run_nodes,
     status_json,
-    take,
     take_latest,
 )
 from ftrc_core import topics
 from ftrc_core.gfunctions import PAPER_COEFFICIENTS, make_g
 from ftrc_core.signals import compile_signal, validate_signal
-from ftrc_core.timing import TickSchedule
+from ftrc_core.timing import TickSchedule, phase_ns
 
 PARAMETERS = (
     ('agent_id', 1, "this adversary's agent id k"),
@@ -63,7 +63,7 @@ PARAMETERS = (
 STATUS_PERIOD_NS = 500_000_000
 
 
-class AdversaryNode(Node):
+class AdversaryNode(PacedNodeParts, Node):
     """Publishes the core's adversarial signals on the adversary's output topics."""
 
     def __init__(self, node_name: str = 'adversary', *, namespace: str = topics.NAMESPACE) -> None:
@@ -96,15 +96,13 @@ class AdversaryNode(Node):
         self.loop = str(p['loop'])
         if self.loop not in ('paced', 'executor'):
             raise ValueError(f"adversary {self.agent_id}: loop must be 'paced' or 'executor', got {self.loop!r}")
-        self.phase_ns = int(float(p['tick_phase']) % 1.0 * self.dt_ns)
+        self.phase_ns = phase_ns(float(p['tick_phase']), self.dt_ns)
         # The agents' grid; the adversary's step k is due at start + phase + k dt like theirs.
         self.schedule = TickSchedule(dt_ns=self.dt_ns, total_steps=self.total_steps, phase_ns=self.phase_ns,
                                      now_ns=time.time_ns())
         self.next_status_ns = 0
         # Subscriptions the tick takes from (paced loop) live on an inbox node nobody spins.
-        self.inbox = (rclpy.create_node(f'{node_name}_inbox', namespace=namespace, context=self.context,
-                                        start_parameter_services=False, enable_rosout=False)
-                      if self.loop == 'paced' else self)
+        self.inbox = create_inbox(self) if self.loop == 'paced' else self
         self.heard_subs = [
             self.inbox.create_subscription(Float64, topic, partial(self._on_heard, slot), VALUE_SUB_QOS)
             for slot, topic in enumerate(heard_topics)
@@ -123,27 +121,11 @@ class AdversaryNode(Node):
     def _on_heard(self, slot: int, msg: Float64) -> None:
         self.heard[slot] = msg.data
 
-    def _on_start(self, msg: Header) -> None:
-        start = msg.stamp.sec * 1_000_000_000 + msg.stamp.nanosec
-        if self.schedule.start(start, now_ns=time.time_ns()):
-            self.run_id = msg.frame_id
-
-    def close(self) -> None:
-        """Destroy the inbox node (paced loop)."""
-        if self.inbox is not self:
-            self.inbox.destroy_node()
-
-    def next_wakeup_ns(self) -> int:
-        """When the paced loop must call :meth:`wake` next [ns, system clock]."""
-        return self.schedule.next_tick_ns
-
     def wake(self, now: int) -> None:
         """One publishing tick (and a status every 0.5 s)."""
         self.schedule.begin_tick(now)
         if self.inbox is not self:
-            taken = take(self.start_sub)
-            if taken is not None:
-                self._on_start(taken[0])
+            self._take_start()
             for slot, subscription in enumerate(self.heard_subs):
                 heard = take_latest(subscription)
                 if heard is not None:

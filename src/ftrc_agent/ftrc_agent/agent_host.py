@@ -21,7 +21,6 @@ import sys
 import time
 
 import numpy as np
-import rclpy
 from rclpy.node import Node
 from std_msgs.msg import Float64, Header, String
 
@@ -34,12 +33,13 @@ from .agent_node import ControlSettings
 from .ros_common import (
     START_QOS,
     STATUS_QOS,
+    PacedNodeParts,
     VALUE_PUB_QOS,
     VALUE_SUB_QOS,
+    create_inbox,
     declare,
     run_nodes,
     status_json,
-    take,
     take_latest,
 )
 
@@ -59,7 +59,7 @@ PARAMETERS = (
 STATUS_PERIOD_NS = 500_000_000
 
 
-class AgentHostNode(Node):
+class AgentHostNode(PacedNodeParts, Node):
     """Hosts several normal agents: shared subscriptions, one tick, one vectorized control law."""
 
     loop = 'paced'
@@ -118,34 +118,16 @@ class AgentHostNode(Node):
         self.status_pubs = [self.create_publisher(String, topics.status_topic(a), STATUS_QOS)
                             for a in self.agent_ids]
         # Taken at the tick, never spun: an inbox node without services or rosout.
-        self.inbox = rclpy.create_node(f'{node_name}_inbox', namespace=namespace, context=self.context,
-                                       start_parameter_services=False, enable_rosout=False)
+        self.inbox = create_inbox(self)
         self.remote_subs = [self.inbox.create_subscription(Float64, t, lambda _msg: None, VALUE_SUB_QOS)
                             for t in remote_topics]
         self.start_sub = self.inbox.create_subscription(Header, topics.START_TOPIC, lambda _msg: None, START_QOS)
         self.msg = Float64()
 
-    def close(self) -> None:
-        """Destroy the inbox node."""
-        self.inbox.destroy_node()
-
-    def next_wakeup_ns(self) -> int:
-        """When the paced loop must call :meth:`wake` next [ns, system clock]."""
-        return self.schedule.next_tick_ns
-
-    def _on_start(self, msg: Header) -> None:
-        start = msg.stamp.sec * 1_000_000_000 + msg.stamp.nanosec
-        if self.schedule.start(start, now_ns=time.time_ns()):
-            self.run_id = msg.frame_id
-            self.get_logger().info(f'start time {start} ns ({(start - time.time_ns()) / 1e9:+.3f} s from now)')
-
     def wake(self, now: int) -> None:
         """One tick for every hosted agent: take, step, compute, publish."""
         self.schedule.begin_tick(now)
-        if not self.schedule.finished:
-            started = take(self.start_sub)
-            if started is not None:
-                self._on_start(started[0])
+        self._take_start()
         for slot, subscription in enumerate(self.remote_subs):
             taken = take_latest(subscription)
             if taken is not None:

@@ -35,24 +35,24 @@ from dataclasses import dataclass
 from functools import partial
 from typing import Any
 
-import rclpy
 from rclpy.node import Node
 from std_msgs.msg import Float64, Header, String
 
 from ftrc_core import topics
 from ftrc_core.gfunctions import PAPER_COEFFICIENTS, GFunction, make_g
 from ftrc_core.protocol import Protocol, control_input
-from ftrc_core.timing import TickSchedule
+from ftrc_core.timing import TickSchedule, phase_ns
 
 from .ros_common import (
     START_QOS,
     STATUS_QOS,
+    PacedNodeParts,
     VALUE_PUB_QOS,
     VALUE_SUB_QOS,
+    create_inbox,
     declare,
     run_nodes,
     status_json,
-    take,
     take_latest,
 )
 
@@ -104,10 +104,10 @@ class ControlSettings:
                    total_steps=int(round(float(p['duration_s']) / dt_s)),
                    stale_ns=int(1e9 * float(p['stale_after_s'])),
                    max_catch_up=max(1, int(p['max_catch_up_steps'])),
-                   phase_ns=int(float(p['tick_phase']) % 1.0 * dt_ns))
+                   phase_ns=phase_ns(float(p['tick_phase']), dt_ns))
 
 
-class AgentNode(Node):
+class AgentNode(PacedNodeParts, Node):
     """A normal agent applying FTRC-P (Algorithm 1) to the values of its in-edges."""
 
     def __init__(self, node_name: str = 'agent', *, namespace: str = topics.NAMESPACE) -> None:
@@ -146,9 +146,7 @@ class AgentNode(Node):
         # In tick mode the in-edge subscriptions live on an inbox node that no executor spins:
         # DDS keeps the latest sample of each (KEEP_LAST 1) and the tick takes it, so the
         # messages in between cost no Python at all.
-        self.inbox = (rclpy.create_node(f'{node_name}_inbox', namespace=namespace, context=self.context,
-                                        start_parameter_services=False, enable_rosout=False)
-                      if self.read_mode == 'tick' else self)
+        self.inbox = create_inbox(self) if self.read_mode == 'tick' else self
         self.subscriptions_by_slot = [
             self.inbox.create_subscription(Float64, topic, partial(self._on_value, slot), VALUE_SUB_QOS)
             for slot, topic in enumerate(self.in_topics)
@@ -165,12 +163,6 @@ class AgentNode(Node):
         self.latest[slot] = msg.data
         self.heard_ns[slot] = time.time_ns()
 
-    def _on_start(self, msg: Header) -> None:
-        start = msg.stamp.sec * 1_000_000_000 + msg.stamp.nanosec
-        if self.schedule.start(start, now_ns=time.time_ns()):
-            self.run_id = msg.frame_id
-            self.get_logger().info(f'start time {start} ns ({(start - time.time_ns()) / 1e9:+.3f} s from now)')
-
     def _take_latest(self, now: int) -> None:
         """Tick mode: the newest sample of each in-edge, straight from the middleware."""
         for slot, subscription in enumerate(self.subscriptions_by_slot):
@@ -181,23 +173,11 @@ class AgentNode(Node):
                 self.heard_ns[slot] = received_ns
                 self.schedule.record_hop(source_ns, received_ns, now)
 
-    def close(self) -> None:
-        """Destroy the inbox node (tick mode)."""
-        if self.inbox is not self:
-            self.inbox.destroy_node()
-
-    def next_wakeup_ns(self) -> int:
-        """When the paced loop must call :meth:`wake` next [ns, system clock]."""
-        return self.schedule.next_tick_ns
-
     def wake(self, now: int) -> None:
         """One control tick: take, step, compute, publish."""
         if self.loop == 'paced':
             self.schedule.begin_tick(now)
-            if not self.schedule.finished:
-                taken = take(self.start_sub)
-                if taken is not None:
-                    self._on_start(taken[0])
+            self._take_start()
         if self.inbox is not self:
             self._take_latest(now)
         clock = self.schedule.clock

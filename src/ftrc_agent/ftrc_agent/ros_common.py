@@ -27,6 +27,8 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from ftrc_core.timing import TickSchedule, stamp_ns
+
 #: Publishers of control values: reliable so recorders can get every sample.
 VALUE_PUB_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
                            durability=DurabilityPolicy.VOLATILE)
@@ -92,6 +94,54 @@ class PacedNode(Protocol):
     def next_wakeup_ns(self) -> int: ...
 
     def wake(self, now: int) -> None: ...
+
+
+def create_inbox(node: Node) -> Node:
+    """A second node in ``node``'s context for subscriptions that are taken from, never spun.
+
+    No parameter services, no rosout: it adds only its subscriptions to the graph.
+    """
+    import rclpy
+
+    return rclpy.create_node(f'{node.get_name()}_inbox', namespace=node.get_namespace(), context=node.context,
+                             start_parameter_services=False, enable_rosout=False)
+
+
+class PacedNodeParts:
+    """What the paced agent, agent host and adversary nodes share (mixed in before ``Node``).
+
+    The class using it sets ``schedule`` (a :class:`ftrc_core.timing.TickSchedule`),
+    ``inbox`` (itself, or a node from :func:`create_inbox`), ``start_sub`` and ``run_id``.
+    """
+
+    schedule: TickSchedule
+    inbox: Any
+    start_sub: Any
+    run_id: str
+
+    def next_wakeup_ns(self) -> int:
+        """When the paced loop must call ``wake`` next [ns, system clock]."""
+        return self.schedule.next_tick_ns
+
+    def close(self) -> None:
+        """Destroy the inbox node, if there is one."""
+        if self.inbox is not self:
+            self.inbox.destroy_node()
+
+    def _on_start(self, msg: Any) -> None:
+        """The common start time (``/ftrc/start``): adopt it once, and move onto its grid."""
+        start = stamp_ns(msg.stamp)
+        if self.schedule.start(start, now_ns=time.time_ns()):
+            self.run_id = msg.frame_id
+            self.get_logger().info(  # type: ignore[attr-defined]
+                f'start time {start} ns ({(start - time.time_ns()) / 1e9:+.3f} s from now)')
+
+    def _take_start(self) -> None:
+        """Paced loop: take the start time from the middleware until the last step."""
+        if not self.schedule.finished:
+            taken = take(self.start_sub)
+            if taken is not None:
+                self._on_start(taken[0])
 
 
 #: The paced loop serves the executor (parameter services, callbacks) this often [ns].

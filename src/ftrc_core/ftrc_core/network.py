@@ -139,7 +139,7 @@ def plan_network(scenario: Scenario, *, stale_after_s: float = 0.5, monitor_rate
             'duration_s': float(scenario.duration_s),
             'g_coefficients': coefficients,
             'initial_state': float(scenario.initial_states[agent - 1]),
-            # Nodes spread evenly over a control period (ftrc_core.timing.phase_offset_ns).
+            # Nodes spread evenly over a control period (ftrc_core.timing.phase_ns).
             'tick_phase': (agent - 1) / scenario.n,
         }
         if agent not in adversary_ids:

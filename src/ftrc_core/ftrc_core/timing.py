@@ -111,20 +111,27 @@ def merged(histograms: Iterable[Mapping[str, object]]) -> LatencyHistogram:
     return total
 
 
-def phase_offset_ns(index: int, count: int, period_ns: int) -> int:
-    """Offset of node ``index`` of ``count`` on the tick grid [ns]: spread evenly over a period.
+def phase_ns(tick_phase: float, period_ns: int) -> int:
+    """A node's offset on the tick grid [ns] from its ``tick_phase`` (a fraction of the period).
 
-    Staggered phases keep the nodes of a small machine from all waking in the
-    same instant; with every node of a 2-core machine woken at once the last
-    one's messages queue behind the others (about 2 ms p99 one-hop latency at
-    200 Hz for 13 agents, against 0.4 ms staggered).
+    The network plan spreads the nodes evenly over a period (agent i of n at
+    ``(i - 1) / n``), so that the processes of a small machine do not all wake in
+    the same instant and queue their messages behind each other.
 
-    >>> [phase_offset_ns(i, 4, 1_000_000) for i in range(4)]
-    [0, 250000, 500000, 750000]
+    >>> [phase_ns(i / 4, 1_000_000) for i in range(4)], phase_ns(1.25, 1_000_000)
+    ([0, 250000, 500000, 750000], 250000)
     """
-    if count <= 0:
-        return 0
-    return (index % count) * period_ns // count
+    return int(tick_phase % 1.0 * period_ns)
+
+
+def stamp_ns(stamp: object) -> int:
+    """A ROS ``builtin_interfaces/Time`` (``sec``, ``nanosec``) as integer nanoseconds.
+
+    >>> from types import SimpleNamespace
+    >>> stamp_ns(SimpleNamespace(sec=2, nanosec=5))
+    2000000005
+    """
+    return stamp.sec * 1_000_000_000 + stamp.nanosec  # type: ignore[attr-defined]
 
 
 def next_tick_ns(now_ns: int, anchor_ns: int, period_ns: int) -> int:
