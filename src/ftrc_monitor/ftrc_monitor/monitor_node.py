@@ -29,7 +29,6 @@ from functools import partial
 from pathlib import Path
 
 import numpy as np
-import rclpy
 from rclpy.node import Node
 from rclpy.serialization import serialize_message
 from std_msgs.msg import Float64, Header, String
@@ -39,14 +38,15 @@ from ftrc_agent.ros_common import (
     START_QOS,
     STATUS_QOS,
     VALUE_SUB_QOS,
+    create_inbox,
     declare,
     run_nodes,
     status_json,
     take,
 )
-from ftrc_core.timing import next_tick_ns
 from ftrc_core import topics
 from ftrc_core.analysis import verdict_from_extremes
+from ftrc_core.timing import next_tick_ns, stamp_ns
 
 from .recorder import BagRecorder
 
@@ -127,21 +127,21 @@ class MonitorNode(Node):
         if self.loop not in ('paced', 'executor'):
             raise ValueError(f"monitor: loop must be 'paced' or 'executor', got {self.loop!r}")
         # Paced: the subscriptions live on an inbox node nobody spins; the tick takes from them.
-        self.inbox = (rclpy.create_node(f'{node_name}_inbox', namespace=namespace, context=self.context,
-                                        start_parameter_services=False, enable_rosout=False)
-                      if self.loop == 'paced' else self)
+        self.inbox = create_inbox(self) if self.loop == 'paced' else self
         # With a bag: every scenario topic, every sample.  Without: only the normal agents'
         # states, and only the newest sample of each (what V needs).
         self.take_all = self.recorder is not None
         self.watch_topics = (self.record_topics if self.take_all
                              else [topics.state_topic(agent) for agent in self.normal_ids])
+        # Which normal agent's state each topic carries, worked out once, not per message.
+        state_column = {topics.state_topic(agent): column for agent, column in self.column.items()}
         self.record_subs = []
         for topic in self.watch_topics:
             msg_class = {topics.FLOAT64: Float64, topics.STRING: String, topics.HEADER: Header}[msgtype_of(topic)]
             qos = START_QOS if topic == topics.START_TOPIC else RECORD_QOS if self.take_all else VALUE_SUB_QOS
-            self.record_subs.append(
-                (topic, self.inbox.create_subscription(msg_class, topic, partial(self._on_raw, topic), qos,
-                                                       raw=True)))
+            column = state_column.get(topic)
+            self.record_subs.append((topic, column, self.inbox.create_subscription(
+                msg_class, topic, partial(self._on_raw, topic, column), qos, raw=True)))
         self.start_sub = self.inbox.create_subscription(Header, topics.START_TOPIC, self._on_start, START_QOS)
         self.v_pub = self.create_publisher(Float64, topics.MONITOR_V_TOPIC, STATUS_QOS)
         self.max_pub = self.create_publisher(Float64, topics.MONITOR_MAX_TOPIC, STATUS_QOS)
@@ -177,10 +177,10 @@ class MonitorNode(Node):
         started = take(self.start_sub)
         if started is not None:
             self._on_start(started[0])
-        for topic, subscription in self.record_subs:
+        for topic, column, subscription in self.record_subs:
             while (taken := take(subscription)) is not None:
                 data, info = taken
-                self._on_raw(topic, data, info.get('received_timestamp') or now)
+                self._on_raw(topic, column, data, info.get('received_timestamp') or now)
                 if not self.take_all:
                     break
         self._on_tick()
@@ -192,19 +192,17 @@ class MonitorNode(Node):
             self._publish_status()
 
     # Callbacks (executor loop) and the paced takes: store, nothing else.
-    def _on_raw(self, topic: str, data: bytes, received_ns: int | None = None) -> None:
+    def _on_raw(self, topic: str, column: int | None, data: bytes, received_ns: int | None = None) -> None:
         now = time.time_ns() if received_ns is None else received_ns
         if self.take_all:
             self.pending.append((topic, now, data))
         self.heard_topics.add(topic)
-        parsed = topics.parse_agent_topic(topic)
-        if parsed is not None and parsed[1] == 'state' and parsed[0] in self.column:
-            column = self.column[parsed[0]]
+        if column is not None:
             self.latest_state[column] = data
             self.heard_ns[column] = now
 
     def _on_start(self, msg: Header) -> None:
-        start = msg.stamp.sec * 1_000_000_000 + msg.stamp.nanosec
+        start = stamp_ns(msg.stamp)
         if self.start_ns != start:
             self.start_ns = start
             self.run_id = msg.frame_id
