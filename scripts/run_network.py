@@ -240,10 +240,7 @@ def spawn_network(group: ProcessGroup, plans: Sequence[NodePlan], out: Path, *, 
         params = write_params(params_dir / f'{plan.name}.yaml', [plan])
         command = [python, '-m', module[plan.role], '--ros-args', '-r', f'__node:={plan.name}',
                    '--params-file', str(params)]
-        label = plan.label
-        if plan.role == 'agent_host':
-            label = 'agents ' + ','.join(str(a) for a in plan.parameters['agent_ids'])  # type: ignore[attr-defined]
-        children.append(group.spawn(label, command, logs / f'{plan.name}.log'))
+        children.append(group.spawn(plan.label, command, logs / f'{plan.name}.log'))
     return children
 
 
@@ -267,7 +264,6 @@ class Runner:
 
         self.take = take
 
-        self.rclpy = rclpy
         rclpy.init(args=['run_network'], signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
         self.node = Node(RUNNER_NODE, namespace=topics.NAMESPACE)
         self.header_class = Header
@@ -374,12 +370,7 @@ def main(args: argparse.Namespace) -> int:
     (out / 'scenario.yaml').write_text(scenario.to_yaml(), encoding='utf-8')
     bag_path = out / 'bag'
     plans = plan_network(scenario, stale_after_s=args.stale_after, bag_path=str(bag_path),
-                         nodes_per_process=args.nodes_per_process)
-    if args.node_io == 'callback':
-        for plan in plans:
-            plan.parameters['loop'] = 'executor'
-            if plan.role == 'agent':
-                plan.parameters['read_mode'] = 'callback'
+                         nodes_per_process=args.nodes_per_process, node_io=args.node_io)
     monitor_plan = next(p for p in plans if p.role == 'monitor')
     monitor_plan.parameters['summary_path'] = str(out / 'monitor_summary.json')
     plans = [p for p in plans if p.label in chosen]

@@ -32,7 +32,7 @@ from ftrc_agent.ros_common import (
     PacedNodeParts,
     create_inbox,
     declare,
-    run_nodes,
+    spin_nodes,
     status_json,
     take_latest,
 )
@@ -170,7 +170,7 @@ class AdversaryNode(PacedNodeParts, Node):
 
 def main(args: list[str] | None = None) -> int:
     """Entry point: ``python -m ftrc_adversary.adversary_node --ros-args ...``."""
-    return run_nodes(lambda: [AdversaryNode()], sys.argv if args is None else args)
+    return spin_nodes(lambda: [AdversaryNode()], sys.argv if args is None else args)
 
 
 if __name__ == '__main__':

@@ -38,7 +38,7 @@ from .ros_common import (
     VALUE_SUB_QOS,
     create_inbox,
     declare,
-    run_nodes,
+    spin_nodes,
     status_json,
     take_latest,
 )
@@ -207,7 +207,7 @@ class AgentHostNode(PacedNodeParts, Node):
 
 def main(args: list[str] | None = None) -> int:
     """Entry point: ``python -m ftrc_agent.agent_host --ros-args -r __node:=... --params-file ...``."""
-    return run_nodes(lambda: [AgentHostNode()], sys.argv if args is None else args)
+    return spin_nodes(lambda: [AgentHostNode()], sys.argv if args is None else args)
 
 
 if __name__ == '__main__':

@@ -51,7 +51,7 @@ from .ros_common import (
     VALUE_SUB_QOS,
     create_inbox,
     declare,
-    run_nodes,
+    spin_nodes,
     status_json,
     take_latest,
 )
@@ -244,7 +244,7 @@ class AgentNode(PacedNodeParts, Node):
 
 def main(args: list[str] | None = None) -> int:
     """Entry point: ``python -m ftrc_agent.agent_node --ros-args ...``."""
-    return run_nodes(lambda: [AgentNode()], sys.argv if args is None else args)
+    return spin_nodes(lambda: [AgentNode()], sys.argv if args is None else args)
 
 
 if __name__ == '__main__':

@@ -195,17 +195,11 @@ def spin_paced(nodes: Sequence[PacedNode], executor: Any, context: Any) -> None:
                 node.wake(now)
 
 
-def run_nodes(make_nodes: Callable[[], Sequence[Any]], args: Sequence[str] | None) -> int:
-    """``main()`` of a node process: the paced loop when every node asks for it, else the executor."""
-    return spin_nodes(make_nodes, args, paced=True)
-
-
-def spin_nodes(make_nodes: Callable[[], Sequence[Node]], args: Sequence[str] | None, *,
-               executor_kind: str | None = None, paced: bool = False) -> int:
+def spin_nodes(make_nodes: Callable[[], Sequence[Node]], args: Sequence[str] | None) -> int:
     """``main()`` body in the demo_nodes_py shape, for one or several nodes in one process.
 
-    With ``paced`` and nodes that all have ``loop == 'paced'``, :func:`spin_paced`
-    drives them; otherwise the executor does.
+    When every node has ``loop == 'paced'``, :func:`spin_paced` drives them;
+    otherwise the executor (``$FTRC_EXECUTOR``, see :func:`make_executor`) does.
     """
     import rclpy
     from rclpy.executors import ExternalShutdownException
@@ -214,13 +208,13 @@ def spin_nodes(make_nodes: Callable[[], Sequence[Node]], args: Sequence[str] | N
     nodes: Sequence[Node] = []
     try:
         nodes = make_nodes()
-        executor = make_executor(executor_kind or os.environ.get('FTRC_EXECUTOR', 'events'))
+        executor = make_executor(os.environ.get('FTRC_EXECUTOR', 'events'))
         for node in nodes:
             executor.add_node(node)
         # EventsExecutor.spin() of the Jazzy wheels (rclpy 7.1.x) busy-loops at 100% CPU and
         # dispatches nothing; spin_once() works (tests/test_ros_nodes.py checks the rate).
         context = rclpy.get_default_context()
-        if paced and nodes and all(getattr(node, 'loop', None) == 'paced' for node in nodes):
+        if nodes and all(getattr(node, 'loop', None) == 'paced' for node in nodes):
             spin_paced(nodes, executor, context)  # type: ignore[arg-type]
         while context.ok():
             executor.spin_once(timeout_sec=0.25)

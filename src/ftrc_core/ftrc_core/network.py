@@ -48,8 +48,12 @@ class NodePlan:
 
     @property
     def label(self) -> str:
-        """Short human name, e.g. ``agent 3``, ``adversary 13``, ``monitor``."""
-        return self.role if self.role == 'monitor' else f'{self.role} {self.agent}'
+        """Short human name, e.g. ``agent 3``, ``adversary 13``, ``monitor``, ``agents 1,3,4``."""
+        if self.role == 'monitor':
+            return self.role
+        if self.role == 'agent_host':
+            return 'agents ' + ','.join(str(a) for a in self.parameters['agent_ids'])  # type: ignore[attr-defined]
+        return f'{self.role} {self.agent}'
 
 
 def in_edge_topics(scenario: Scenario, agent: int) -> tuple[str, ...]:
@@ -107,7 +111,8 @@ def host_plan(name: str, agent_plans: Sequence[NodePlan]) -> NodePlan:
 
 
 def plan_network(scenario: Scenario, *, stale_after_s: float = 0.5, monitor_rate_hz: float | None = None,
-                 bag_path: str = '', scenario_yaml: str | None = None, nodes_per_process: int = 1) -> list[NodePlan]:
+                 bag_path: str = '', scenario_yaml: str | None = None, nodes_per_process: int = 1,
+                 node_io: str = 'paced') -> list[NodePlan]:
     """Every node of the live network with its parameters.
 
     Parameters
@@ -126,7 +131,14 @@ def plan_network(scenario: Scenario, *, stale_after_s: float = 0.5, monitor_rate
         With more than 1, the agents run in :func:`host_plan` nodes of this many
         (:func:`agent_groups`); the plans are still one per agent, and the
         monitor expects the hosts' names on the agents' topics.
+    node_io
+        ``paced`` (nodes sleep to the tick grid and take samples) or ``callback``
+        (an rclpy timer and a callback per message: the benchmarks' baseline; a
+        node per agent only).
     """
+    if node_io not in ('paced', 'callback'):
+        raise ValueError(f"node_io must be 'paced' or 'callback', got {node_io!r}")
+    loop = 'paced' if node_io == 'paced' else 'executor'
     coefficients = [float(c) for c in scenario.g.coefficients]
     plans: list[NodePlan] = []
     adversary_ids = set(scenario.adversary_ids)
@@ -141,6 +153,7 @@ def plan_network(scenario: Scenario, *, stale_after_s: float = 0.5, monitor_rate
             'initial_state': float(scenario.initial_states[agent - 1]),
             # Nodes spread evenly over a control period (ftrc_core.timing.phase_ns).
             'tick_phase': (agent - 1) / scenario.n,
+            'loop': loop,
         }
         if agent not in adversary_ids:
             params = {
@@ -150,6 +163,7 @@ def plan_network(scenario: Scenario, *, stale_after_s: float = 0.5, monitor_rate
                 'alpha': float(scenario.alpha),
                 'protocol': scenario.protocol.value,
                 'stale_after_s': float(stale_after_s),
+                'read_mode': 'tick' if node_io == 'paced' else 'callback',
             }
             plans.append(NodePlan(
                 role='agent', agent=agent, name=name, parameters=params,
@@ -184,6 +198,7 @@ def plan_network(scenario: Scenario, *, stale_after_s: float = 0.5, monitor_rate
         ))
     record = sorted({t for p in plans for t in p.publishes} | {topics.START_TOPIC})
     monitor_params: dict[str, object] = {
+        'loop': loop,
         'normal_ids': [int(i) for i in scenario.normal_ids],
         'adversary_ids': [int(i) for i in scenario.adversary_ids] or [0],
         'initial_states': [float(v) for v in scenario.initial_states],

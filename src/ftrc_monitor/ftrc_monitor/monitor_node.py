@@ -40,7 +40,7 @@ from ftrc_agent.ros_common import (
     VALUE_SUB_QOS,
     create_inbox,
     declare,
-    run_nodes,
+    spin_nodes,
     status_json,
     take,
 )
@@ -348,7 +348,7 @@ class MonitorNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Entry point: ``python -m ftrc_monitor.monitor_node --ros-args ...``."""
-    return run_nodes(lambda: [MonitorNode()], sys.argv if args is None else args)
+    return spin_nodes(lambda: [MonitorNode()], sys.argv if args is None else args)
 
 
 if __name__ == '__main__':
