@@ -178,6 +178,8 @@ class AgentNode(PacedNodeParts, Node):
         if self.loop == 'paced':
             self.schedule.begin_tick(now)
             self._take_start()
+        else:
+            self.schedule.follow_timer(now)
         if self.inbox is not self:
             self._take_latest(now)
         clock = self.schedule.clock

@@ -225,6 +225,7 @@ class TickSchedule:
     next_tick_ns: int = 0
     hop_latency: LatencyHistogram = field(default_factory=LatencyHistogram)
     tick_lateness: LatencyHistogram = field(default_factory=LatencyHistogram)
+    timer_anchored: bool = False
 
     def __post_init__(self) -> None:
         self.next_tick_ns = next_tick_ns(self.now_ns, self.phase_ns, self.dt_ns)
@@ -238,7 +239,27 @@ class TickSchedule:
         self.clock = StepClock(dt_ns=self.dt_ns, total_steps=self.total_steps, anchor_ns=anchor,
                                max_catch_up=self.max_catch_up)
         self.next_tick_ns = next_tick_ns(now_ns, anchor, self.dt_ns)
+        self.timer_anchored = False
         return True
+
+    def follow_timer(self, now_ns: int) -> None:
+        """Executor loop: steps are due on the timer's own phase, from its first tick after the start.
+
+        An rclpy timer does not run on the grid; anchoring its steps at the grid
+        would let timer jitter round to 0 or 2 steps and count missed periods
+        that were not missed.
+
+        >>> schedule = TickSchedule(dt_ns=10, total_steps=5, phase_ns=0, now_ns=0)
+        >>> _ = schedule.start(100, now_ns=90)
+        >>> schedule.follow_timer(96); schedule.clock.anchor_ns
+        100
+        >>> schedule.follow_timer(104); schedule.follow_timer(114); schedule.clock.anchor_ns
+        104
+        """
+        clock = self.clock
+        if clock is not None and not self.timer_anchored and self.start_ns is not None and now_ns >= self.start_ns:
+            clock.anchor_ns = now_ns
+            self.timer_anchored = True
 
     @property
     def finished(self) -> bool:
