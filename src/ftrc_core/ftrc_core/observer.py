@@ -32,6 +32,7 @@ Sample(t_s=0.0, high=4.0, low=0.0, v=4.0, known=2, excursion=0.0)
 
 from __future__ import annotations
 
+from array import array
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
@@ -89,10 +90,12 @@ class Observer:
         self._values = np.full(len(self.normal_ids), np.nan)
         self._heard = np.full(len(self.normal_ids), NEVER_NS, dtype=np.int64)
         self._fresh = np.empty(len(self.normal_ids))
-        self._times: list[float] = []
-        self._highs: list[float] = []
-        self._lows: list[float] = []
-        self._known: list[int] = []
+        # The record behind the verdict: 28 bytes a sample in typed arrays rather than about 100 in
+        # lists of Python numbers, since it grows with the run (a 30-minute run at 50 Hz: 2.5 MB).
+        self._times = array('d')
+        self._highs = array('d')
+        self._lows = array('d')
+        self._known = array('i')
         self.start_ns: int | None = None
         self.largest_excursion = 0.0
         self.consensus_since_s: float | None = None
@@ -169,11 +172,11 @@ class Observer:
         condition is not judged.
         """
         return verdict_from_extremes(
-            np.asarray(self._times), np.asarray(self._highs), np.asarray(self._lows), alpha=self.alpha,
+            np.array(self._times), np.array(self._highs), np.array(self._lows), alpha=self.alpha,
             epsilon=self.epsilon, tolerance=self.tolerance, tolerance_s=self.dt_s, m0=self.m0, M0=self.M0,
             end_s=self.duration_s, record_end_s=record_end_s,
             start_source=START_SOURCE if self.start_ns is not None else None,
-            known=np.asarray(self._known, dtype=np.int64), expected_agents=len(self.normal_ids))
+            known=np.array(self._known, dtype=np.int64), expected_agents=len(self.normal_ids))
 
 
 __all__ = ['START_SOURCE', 'Observer', 'Sample']
