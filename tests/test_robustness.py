@@ -202,6 +202,7 @@ def test_rs_robustness_equals_brute_force():
                 result = rs_robustness(graph, r, s)
                 assert result.robust == brute_force_rs(graph, r, s), (graph, r, s)
                 if not result.robust:
+                    assert result.witness is not None, (graph, r, s)
                     first, second = result.witness
                     x1, x2 = x_set(graph, first, r), x_set(graph, second, r)
                     assert not set(first) & set(second)
@@ -242,7 +243,8 @@ def test_cli_json_on_the_paper_graph(python, repo):
                          timeout=120)
     data = json.loads(out.stdout)
     assert data['n'] == 15 and data['r'] == 6 and data['max_f'] == 2
-    check_witness(graphs.circulant(15, 11), 6, tuple(tuple(w) for w in data['witness']))
+    first, second = data['witness']
+    check_witness(graphs.circulant(15, 11), 6, (tuple(first), tuple(second)))
 
 
 @pytest.mark.slow
@@ -259,7 +261,8 @@ def test_cli_json_at_n40(python, repo):
     assert set(data) == {'n', 'r', 'max_f', 'witness', 'seconds'}
     graph = graphs.erdos_renyi(40, 0.5, np.random.default_rng(1))
     assert data['n'] == 40 and data['max_f'] == max_f_for_r(data['r'])
-    check_witness(graph, data['r'], tuple(tuple(w) for w in data['witness']))
+    first, second = data['witness']
+    check_witness(graph, data['r'], (tuple(first), tuple(second)))
 
 
 def test_cli_scenario_and_bad_input(python, repo, tmp_path):

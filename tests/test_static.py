@@ -16,6 +16,7 @@ import re
 import subprocess
 import sys
 import tokenize
+import tomllib
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -128,6 +129,14 @@ def test_mypy_is_clean() -> None:
     result = run_tool('mypy')
     print(result.stdout, result.stderr)
     assert result.returncode == 0, f'mypy found:\n{result.stdout}{result.stderr}'
+
+
+def test_mypy_checks_every_module() -> None:
+    """No module is let off: an ``ignore_errors`` override would hide its errors from the test above."""
+    config = tomllib.loads((REPO / 'pyproject.toml').read_text(encoding='utf-8'))
+    overrides = config['tool']['mypy'].get('overrides', [])
+    excused = [o['module'] for o in overrides if o.get('ignore_errors')]
+    assert not excused, f'mypy ignores the errors of {excused}'
 
 
 def test_functions_and_modules_are_short() -> None:
