@@ -290,6 +290,19 @@ def test_events_are_on_disk_as_they_happen_and_the_marker_says_how_the_run_ended
     assert not list(tmp_path.glob('*.partial'))
 
 
+def test_a_full_disk_stops_the_event_stream_not_the_run():
+    full = Path('/dev/full')  # every write fails with ENOSPC
+    if not full.exists():
+        pytest.skip('/dev/full is not there to stand for a full disk')
+    events = EventLog(full)
+    events.emit(Event.RUN, pid=1)
+    assert events.error is not None and "'run' event" in events.error and 'No space left' in events.error
+    first = events.error
+    events.emit(Event.PROGRESS, t=1.0, v=None)  # neither raises nor replaces the first reason
+    events.close()
+    assert events.error == first
+
+
 # --- the supervisor ---------------------------------------------------------------------------------------
 
 SLEEPER = 'import signal, sys, time\n{setup}\nprint("up", flush=True)\ntime.sleep(60)\n'

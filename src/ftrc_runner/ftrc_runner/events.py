@@ -51,21 +51,37 @@ class Event(enum.Enum):
 
 
 class EventLog:
-    """``events.jsonl`` of one run, line-buffered: each line is in the file when :meth:`emit` returns."""
+    """``events.jsonl`` of one run, line-buffered: each line is in the file when :meth:`emit` returns.
+
+    A write that fails (a full disk) does not end the run: the stream is a
+    record of the run, not its engine.  The first failure is kept in
+    :attr:`error` and no line is written after it, so the file never holds
+    a line cut in the middle after one that is whole.
+    """
 
     def __init__(self, path: Path) -> None:
         self.path = path
         self._file: IO[str] = path.open('a', encoding='utf-8', buffering=1)
+        #: Why the stream stopped (None while every line was written).
+        self.error: str | None = None
 
     def emit(self, event: Event, **fields: object) -> None:
-        """Append one line (``default=str`` for paths)."""
+        """Append one line (``default=str`` for paths); nothing after a failed write."""
+        if self.error is not None:
+            return
         line = json.dumps({'event': event.value, 'wall_ns': time.time_ns(), **fields}, default=str,
                           separators=(',', ':'))
-        self._file.write(line + '\n')
-        self._file.flush()
+        try:
+            self._file.write(line + '\n')
+            self._file.flush()
+        except OSError as err:
+            self.error = f'{self.path}: cannot write the {event.value!r} event ({err.strerror})'
 
     def close(self) -> None:
-        self._file.close()
+        try:
+            self._file.close()
+        except OSError as err:
+            self.error = self.error or f'{self.path}: cannot write ({err.strerror})'
 
     def __enter__(self) -> Self:
         return self

@@ -364,4 +364,6 @@ def execute(request: RunRequest, *, report: Callable[[Path], None] | None = None
             (out / RESERVE_FILE).unlink(missing_ok=True)
             ended = marker.end(code, reason)
             events.emit(Event.ENDED, state=ended.state.value, exit_code=code, reason=reason)
+    if events.error is not None:
+        print(f'warning: {events.error}; the events after it are missing', file=sys.stderr)
     return code
