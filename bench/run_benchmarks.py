@@ -58,12 +58,14 @@ def run_json_lines(script: str, *args: str) -> list[Row]:
 
 
 def robustness_table(rows: list[Row]) -> str:
-    lines = ['| graph | n | r | max F | time [s] | peak RSS [MiB] | target |',
-             '|---|---|---|---|---|---|---|']
+    """One row per graph; the target (under 60 s) is judged at n = 40, the DP rows are its baseline."""
+    lines = ['| graph | set | n | method | r | max F | wall [s] | CPU [s] | peak RSS [MiB] | target |',
+             '|---|---|---|---|---|---|---|---|---|---|']
     for row in rows:
         target = 'under 60 s: met' if float(row['seconds']) < 60 else 'under 60 s: NOT met'
-        lines.append(f"| {row['graph']} | {row['n']} | {row['r']} | {row['max_f']} | {row['seconds']:.2f} | "
-                     f"{row['peak_rss_mib']:.0f} | {target if row['n'] == 25 else '-'} |")
+        lines.append(f"| {row['graph']} | {row['family']} | {row['n']} | {row['method']} | {row['r']} | "
+                     f"{row['max_f']} | {row['seconds']:.2f} | {row['cpu_seconds']:.2f} | "
+                     f"{row['peak_rss_mib']:.0f} | {target if row['n'] == 40 else '-'} |")
     return '\n'.join(lines)
 
 
@@ -218,10 +220,15 @@ def _other_targets(t: Targets) -> None:
     if n60:
         t.add('discovery of 60 agents, nodes-per-process mode < 5 s', f"{n60['discovery_s']:.1f} s",
               float(n60['discovery_s']) < 5.0)
-    robust = [row for row in t.results.get('robustness', []) if row['n'] == 25]
+    robust = [row for row in t.results.get('robustness', []) if row['n'] == 40]
+    baseline = [row for row in t.results.get('robustness', []) if row['family'] == 'DP baseline']
     if robust:
-        slowest = max(float(row['seconds']) for row in robust)
-        t.add('exact r-robustness, n = 25, < 60 s', f'{slowest:.2f} s (slowest graph)', slowest < 60.0)
+        slowest = max(robust, key=lambda row: float(row['seconds']))
+        dp = (f"; baseline: the subset DP at n = 25 {max(float(r['seconds']) for r in baseline):.2f} s, "
+              'capped at n = 28' if baseline else '')
+        t.add('exact r-robustness, n = 40, every benchmark family, < 60 s',
+              f"{float(slowest['seconds']):.2f} s (slowest: {slowest['graph']}){dp}",
+              float(slowest['seconds']) < 60.0)
     for row in t.results.get('simulator', []):
         rate = float(row['agent_steps_per_s'])
         t.add(f"simulator n = {row['n']}, k = {row['k']}: >= 10 M agent-steps/s", f'{rate / 1e6:.2f} M/s',
