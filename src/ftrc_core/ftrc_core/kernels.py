@@ -24,7 +24,9 @@ smallest difference is not ``<= DBL_MAX`` (a NaN, an infinity, an overflow:
 NaN reaches both ends, since every input has a path to the top and the
 bottom row and a comparator with a NaN input outputs NaN on both rows) goes to the reference path.
 
-Certified path (FTRC, which needs only the sign of the sum).  A selection
+Certified path (FTRC without a dead zone, which needs only the sign of the
+sum; a dead zone, rule (f) of :mod:`ftrc_core.protocol`, compares ``|s|`` with
+its width, so the caller asks for the sorted path then).  A selection
 network places the F smallest and F largest differences (each group
 ascending) around the unordered middle; the same clamps remove the trimmed
 ones; the rows are added in network order, not ascending.  Let ``S`` be the

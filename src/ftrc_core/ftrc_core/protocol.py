@@ -41,6 +41,14 @@ with its own (g values for FTRC, states otherwise), in float64.
     is zero to within rounding of the neighbours' spread.
 (e) Zero.  The input is never -0.0 (``u + 0.0``), so equal inputs have
     equal bits.
+(f) Dead zone.  With ``deadband`` delta > 0 [units of the exchanged values:
+    g for FTRC, states otherwise] a sum with ``|s| < delta`` counts as 0,
+    so the input is 0 (every protocol), as in the authors' ``FTRC.m``
+    (jusevitch/FTRC: ``if abs(sum) < .01, sum = 0``).  It is ``s`` of (b)
+    itself that is compared, so no path may stand in a sum of the same sign
+    for it (the certified path of :mod:`ftrc_core.kernels` is not taken).
+    delta = 0, the default, compares nothing (no ``|s|`` is < 0): every input
+    is bit for bit what it is without the option, by the same paths.
 
 :mod:`ftrc_core.kernels` computes these numbers on blocks of agents with
 comparator networks (:mod:`ftrc_core.networks`), and for FTRC with a sign
@@ -164,6 +172,7 @@ def control_inputs(
     scratch: np.ndarray | None = None,
     out: np.ndarray | None = None,
     dropped: np.ndarray | None = None,
+    deadband: float = 0.0,
 ) -> np.ndarray:
     """The inputs ``u_i`` [state units / s] of m agents under ``protocol``: the one kernel every path uses.
 
@@ -188,12 +197,18 @@ def control_inputs(
     dropped
         Optional ``(m,)`` integer counters, incremented by the number of each
         agent's received values dropped as non-finite.
+    deadband
+        Rule (f): a sum of magnitude below it gives input 0 [units of the
+        exchanged values], finite and >= 0; 0 (the default) changes nothing.
 
     >>> own = np.array([5.0, 0.0])
     >>> received = np.array([[1.0, 1e16], [7.0, 1.0], [9.0, -1e16], [np.nan, 2.0]])
     >>> control_inputs(Protocol.FTRC, own, received, 1, 10.0)
     array([10., 10.])
+    >>> control_inputs(Protocol.FTRC, own, received, 1, 10.0, deadband=2.5)
+    array([ 0., 10.])
     """
+    _check_deadband(deadband)
     width, m = received.shape
     if own.shape != (m,):
         raise ValueError(f'own has shape {own.shape}, expected ({m},) for received of shape {received.shape}')
@@ -202,14 +217,14 @@ def control_inputs(
                          f'received after subtracting), got shape {scratch.shape}')
     total = np.empty(m, dtype=np.float64) if out is None else out
     cut = min(f, width) if protocol is not Protocol.LINEAR else 0
-    column_sums(received, own, cut, sign_only=protocol is Protocol.FTRC, total=total, scratch=scratch,
+    column_sums(received, own, cut, sign_only=_sign_only(protocol, deadband), total=total, scratch=scratch,
                 dropped=dropped)
-    return _inputs_from_sums(protocol, total, alpha)
+    return _inputs_from_sums(protocol, total, alpha, deadband)
 
 
 def control_inputs_gathered(protocol: Protocol, own: np.ndarray, values: np.ndarray, table: GatherTable,
                             f: int, alpha: float, *, out: np.ndarray | None = None,
-                            dropped: np.ndarray | None = None) -> np.ndarray:
+                            dropped: np.ndarray | None = None, deadband: float = 0.0) -> np.ndarray:
     """:func:`control_inputs` with ``received = values[table.indices]``, bit for bit, gathered in blocks.
 
     A bank keeps every agent's inputs in one vector and a checked
@@ -222,18 +237,33 @@ def control_inputs_gathered(protocol: Protocol, own: np.ndarray, values: np.ndar
     >>> control_inputs_gathered(Protocol.ARCP, np.array([0.0, 1.0]), values, table, 0, 1.0)
     array([ 1., -1.])
     """
+    _check_deadband(deadband)
     width, m = table.indices.shape
     if own.shape != (m,):
         raise ValueError(f'own has shape {own.shape}, expected ({m},) for a gather table of shape '
                          f'{(width, m)}')
     total = np.empty(m, dtype=np.float64) if out is None else out
     cut = min(f, width) if protocol is not Protocol.LINEAR else 0
-    gathered_sums(values, table, own, cut, sign_only=protocol is Protocol.FTRC, total=total, dropped=dropped)
-    return _inputs_from_sums(protocol, total, alpha)
+    gathered_sums(values, table, own, cut, sign_only=_sign_only(protocol, deadband), total=total,
+                  dropped=dropped)
+    return _inputs_from_sums(protocol, total, alpha, deadband)
 
 
-def _inputs_from_sums(protocol: Protocol, total: np.ndarray, alpha: float) -> np.ndarray:
-    """Eq. (3) from the sums (FTRC: ``alpha sign``), never -0.0 (rule (e)); in place."""
+def _check_deadband(deadband: float) -> None:
+    """Refuse a dead zone (rule (f)) that is not a finite number >= 0."""
+    if not (math.isfinite(deadband) and deadband >= 0.0):
+        raise ValueError(f'deadband must be a finite number >= 0, got {deadband!r}')
+
+
+def _sign_only(protocol: Protocol, deadband: float) -> bool:
+    """Whether only the sign of each sum is used: FTRC without a dead zone (which compares ``|s|``)."""
+    return protocol is Protocol.FTRC and deadband == 0.0
+
+
+def _inputs_from_sums(protocol: Protocol, total: np.ndarray, alpha: float, deadband: float) -> np.ndarray:
+    """Eq. (3) from the sums (FTRC: ``alpha sign``), dead zone (rule (f)), never -0.0 (rule (e)); in place."""
+    if deadband > 0.0:
+        np.copyto(total, 0.0, where=np.abs(total) < deadband)
     if protocol is Protocol.FTRC:
         np.sign(total, out=total)
         np.multiply(total, alpha, out=total)
@@ -248,8 +278,9 @@ def control_input(
     received: Sequence[float],
     f: int,
     alpha: float,
+    deadband: float = 0.0,
 ) -> tuple[float, FilterResult]:
-    """One agent's input ``u_i``: :func:`control_inputs` on one agent.
+    """One agent's input ``u_i``: :func:`control_inputs` on one agent (``deadband``: rule (f)).
 
     For FTRC, ``own_value`` and ``received`` are g values; for ARC-P and
     linear consensus they are states (those scenarios use the identity g).
@@ -264,13 +295,13 @@ def control_input(
     0.0
     """
     column = np.asarray(received, dtype=np.float64).reshape(-1, 1)
-    u = control_inputs(protocol, np.array([own_value], dtype=np.float64), column, f, alpha)
+    u = control_inputs(protocol, np.array([own_value], dtype=np.float64), column, f, alpha, deadband=deadband)
     result = trim(own_value, received, 0 if protocol is Protocol.LINEAR else f)
     return float(u[0]), result
 
 
-def ftrc_input(own_value: float, kept_values: Sequence[float], alpha: float) -> float:
-    """Eq. (3) on values already kept by :func:`trim` (no further trimming), via the kernel.
+def ftrc_input(own_value: float, kept_values: Sequence[float], alpha: float, deadband: float = 0.0) -> float:
+    """Eq. (3) on values already kept by :func:`trim` (no further trimming), via the kernel (rule (f) too).
 
     .. math:: u_i = \\alpha\\, \\mathrm{sign}\\Big(\\sum_{j \\in J_i \\setminus R_i}
               \\big(g(x_j^i) - g(x_i)\\big)\\Big)
@@ -284,7 +315,8 @@ def ftrc_input(own_value: float, kept_values: Sequence[float], alpha: float) -> 
     10.0
     """
     column = np.asarray(kept_values, dtype=np.float64).reshape(-1, 1)
-    return float(control_inputs(Protocol.FTRC, np.array([own_value], dtype=np.float64), column, 0, alpha)[0])
+    own = np.array([own_value], dtype=np.float64)
+    return float(control_inputs(Protocol.FTRC, own, column, 0, alpha, deadband=deadband)[0])
 
 
 def control_inputs_vectorized(
@@ -296,12 +328,14 @@ def control_inputs_vectorized(
     *,
     neighbour_axis: int = 1,
     overwrite_received: bool = False,
+    deadband: float = 0.0,
 ) -> np.ndarray:
     """:func:`control_inputs` with the former signature: ``received`` ``(n, d)`` (``neighbour_axis=1``)
     or ``(d, n)`` (0); ``overwrite_received`` is ignored (the kernel never writes ``received``)."""
     del overwrite_received
     layout = received.T if neighbour_axis == 1 else received
-    return control_inputs(protocol, np.asarray(own_values, dtype=np.float64), layout, f, alpha)
+    own = np.asarray(own_values, dtype=np.float64)
+    return control_inputs(protocol, own, layout, f, alpha, deadband=deadband)
 
 
 __all__ = [

@@ -30,7 +30,6 @@ from .protocol import Protocol
 from .signals import split_recipients, validate_signal
 
 SCHEMA_VERSION = 1
-
 MAX_AGENTS = 1_000_000  #: agents (the initial states, the bank, every per-agent table scale with n)
 MAX_GRAPH_ENTRIES = 2_000_000  #: in-neighbour entries (or Erdos-Renyi draws) of a generated graph
 MAX_STEPS = 100_000_000  #: control steps, ``duration_s / dt_s``
@@ -99,8 +98,7 @@ def is_finite_number(value: object) -> bool:
 def number(raw: Mapping[str, Any], key: str, *, positive: bool = False, minimum: float | None = None,
            path: str | None = None) -> float:
     """``raw[key]`` as a finite float, > 0 when ``positive``, >= ``minimum``; errors name ``path``."""
-    where = path or key
-    value = raw[key]
+    where, value = path or key, raw[key]
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise fail(where, f'must be a number, got {shown(value)}')
     if not is_finite_number(value):
@@ -115,8 +113,7 @@ def number(raw: Mapping[str, Any], key: str, *, positive: bool = False, minimum:
 def integer(raw: Mapping[str, Any], key: str, *, minimum: int | None = None, maximum: int | None = None,
             path: str | None = None) -> int:
     """``raw[key]`` as an int in ``[minimum, maximum]``; errors name ``path``."""
-    where = path or key
-    value = raw[key]
+    where, value = path or key, raw[key]
     if isinstance(value, bool) or not isinstance(value, int):
         raise fail(where, f'must be an integer, got {shown(value)}')
     if minimum is not None and value < minimum:
@@ -207,8 +204,7 @@ def _make_graph(kind: str, raw: Mapping[str, Any], n: int, seed: int, base_dir: 
     if kind == 'file':
         if not isinstance(raw['path'], str) or not raw['path']:
             raise fail('graph.path', f'must be a file name, got {shown(raw["path"])}')
-        path = Path(raw['path'])
-        return graphs.load_graph_file(path if path.is_absolute() else base_dir / path)
+        return graphs.load_graph_file(base_dir / raw['path'])  # an absolute path replaces base_dir
     return _explicit(raw['in_neighbours'], n)
 
 
@@ -274,6 +270,11 @@ def read_law(raw: Mapping[str, Any]) -> tuple[int, float, Protocol, GFunction]:
     return f, alpha, protocol, g
 
 
+def read_deadband(raw: Mapping[str, Any]) -> float:
+    """``deadband`` [units of g], finite, >= 0: rule (f) of :mod:`ftrc_core.protocol`; default 0."""
+    return number(raw, 'deadband', minimum=0.0) if 'deadband' in raw else 0.0
+
+
 def read_timing(raw: Mapping[str, Any]) -> tuple[float, float]:
     """The control step ``dt`` [s] (from ``dt_s`` or ``rate_hz``, default 100 Hz) and ``duration_s`` [s]."""
     if 'rate_hz' in raw and 'dt_s' in raw:
@@ -306,10 +307,9 @@ def _signals(entry: Mapping[str, Any], kind: str, where: str, agent: int, graph:
         check_keys(default_signal, frozenset({'model', 'high', 'low'}), f'{where}.signal')
         if 'high' not in default_signal or 'low' not in default_signal:
             raise fail(f'{where}.signal', "model 'split' needs keys high and low")
-        high = validate_signal(default_signal['high'], f'{where}.signal.high')
+        signal = validate_signal(default_signal['high'], f'{where}.signal.high')  # the default: high
         low = validate_signal(default_signal['low'], f'{where}.signal.low')
-        recipients.update(split_recipients(out_neighbours, high, low))
-        signal = high
+        recipients.update(split_recipients(out_neighbours, signal, low))
     else:
         signal = validate_signal(default_signal, f'{where}.signal')
     listed = entry.get('recipients', {})
@@ -396,5 +396,5 @@ def read_bag(raw: Any) -> dict[str, Any]:
 __all__ = ['ADVERSARY_KEYS', 'ANALYSIS_KEYS', 'BAG_KEYS', 'DEFAULT_DT_S', 'GRAPH_KEYS', 'MAX_AGENTS',
            'MAX_GRAPH_ENTRIES', 'MAX_STEPS', 'REQUIRED', 'SCHEMA_VERSION', 'TOP_KEYS', 'Adversary',
            'agent_id', 'check_keys', 'fail', 'integer', 'is_finite_number', 'key_name', 'number',
-           'read_adversaries', 'read_bag', 'read_epsilon', 'read_graph', 'read_initial_states', 'read_law',
-           'read_timing', 'read_top', 'shown']
+           'read_adversaries', 'read_bag', 'read_deadband', 'read_epsilon', 'read_graph',
+           'read_initial_states', 'read_law', 'read_timing', 'read_top', 'shown']
