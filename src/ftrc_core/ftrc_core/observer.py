@@ -132,7 +132,9 @@ class Observer:
 
     def silent(self, now_ns: int) -> tuple[int, ...]:
         """The normal agents never heard or not heard within the staleness limit at ``now_ns``."""
-        stale = self._heard < now_ns - self.stale_after_ns
+        stale = fresh_inputs(self._values, self._heard, now_ns, self.stale_after_ns, self._fresh)
+        if stale is None:
+            return ()
         return tuple(agent for agent, quiet in zip(self.normal_ids, stale.tolist(), strict=True) if quiet)
 
     def ended(self, now_ns: int) -> bool:

@@ -177,7 +177,7 @@ class OfflineVerdict:
             above_lower_limit=t_c is not None and judged.lower_bound_s is not None
             and t_c >= judged.lower_bound_s - dt,
             final_band_max=float(np.nanmax(after)) if after.size else None,
-            sampling_band=2.0 * s.alpha * s.dt_s,  # the old default band, kept for older readers
+            sampling_band=s.sampling_band,
             theorem4_slope_ok=judged.decay_slope is not None and judged.decay_slope <= -s.alpha,
             achieved_rate_hz={str(a): r for a, r in self.achieved_rate_hz.items()},
             interarrival_p50_ms={str(a): r for a, r in self.interarrival_p50_ms.items()},

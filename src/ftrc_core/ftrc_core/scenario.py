@@ -85,6 +85,12 @@ class Scenario:
         return self.alpha * self.dt_s
 
     @property
+    def sampling_band(self) -> float:
+        """``2 alpha dt`` [state units]: two agents that agree but chatter in opposite phase are this far
+        apart.  Reported beside epsilon in ``summary.json``; epsilon, not this band, judges consensus."""
+        return 2.0 * self.tolerance
+
+    @property
     def steps(self) -> int:
         """Number of control steps in ``duration_s``."""
         return round(self.duration_s / self.dt_s)

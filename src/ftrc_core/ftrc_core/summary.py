@@ -276,8 +276,7 @@ class RunSummary:
                                                  'consensus_reached', 'within_bound', 'lower_bound_s',
                                                  'largest_violation', 'decay_slope')},
             **{key: v.conditions[key].as_dict() if key in v.conditions else None for key in CONDITIONS},
-            # sampling_band: 2 alpha dt, a key of summary.json (docs/runner.md); epsilon judges.
-            'epsilon': s.epsilon, 'sampling_band': 2.0 * s.alpha * s.dt_s,
+            'epsilon': s.epsilon, 'sampling_band': s.sampling_band,
             **{key: by_agent(key) for key in ('achieved_rate_hz', 'late_tick_fraction', 'dropped_non_finite',
                                               'stale_values')},
             'agents_reporting': len(self.agents), 'bag': self.bag, 'simulated': dict(self.simulated),
