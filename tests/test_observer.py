@@ -129,3 +129,21 @@ def test_from_view_takes_m0_M0_and_the_band_from_the_scenario() -> None:
     assert (obs.m0, obs.M0) == (normal.min(), normal.max())
     assert (obs.epsilon, obs.tolerance, obs.stale_after_ns) == (scenario.epsilon, scenario.tolerance,
                                                                 250_000_000)
+
+
+def test_a_record_that_outgrows_its_capacity_gives_the_same_verdict() -> None:
+    def run(capacity: int) -> Observer:
+        obs = Observer(normal_ids=(1, 3, 4), m0=0.0, M0=6.0, alpha=10.0, epsilon=0.5, tolerance=0.1,
+                       dt_s=0.01, duration_s=1.0, stale_after_ns=STALE_NS, capacity=capacity)
+        obs.start(0)
+        rng = np.random.default_rng(5)
+        for k in range(100):  # V falls from about 6 to 0: consensus in the record's second half
+            now = k * S // 100
+            feed(obs, now, list(6.0 * (1 - k / 80) * rng.random(3) if k < 80 else [3.0, 3.0, 3.0]))
+            obs.sample(now)
+        return obs
+
+    small, large = run(16), run(4096)  # 16 doubles three times to hold 100 samples
+    assert small.samples == large.samples == 100
+    assert small.verdict() == large.verdict()
+    assert small.verdict().t_consensus_s is not None

@@ -32,7 +32,7 @@ Sample(t_s=0.0, high=4.0, low=0.0, v=4.0, known=2, excursion=0.0)
 
 from __future__ import annotations
 
-from array import array
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
@@ -78,10 +78,16 @@ class Observer:
         Control step (the slack on the bound) and the experiment's length [s].
     stale_after_ns
         A state not heard for this long is left out of a sample [ns].
+    capacity
+        Samples the record holds before it must grow: the monitor passes the run's
+        ``duration_s x sample rate`` (:meth:`from_view`), so that its memory is
+        taken at the start and does not grow while the run goes on (a record
+        that fills up doubles).
     """
 
     def __init__(self, *, normal_ids: Sequence[int], m0: float, M0: float, alpha: float, epsilon: float,
-                 tolerance: float, dt_s: float, duration_s: float, stale_after_ns: int) -> None:
+                 tolerance: float, dt_s: float, duration_s: float, stale_after_ns: int,
+                 capacity: int = 1024) -> None:
         self.normal_ids = tuple(normal_ids)
         self.m0, self.M0 = float(m0), float(M0)
         self.alpha, self.epsilon, self.tolerance = float(alpha), float(epsilon), float(tolerance)
@@ -90,12 +96,9 @@ class Observer:
         self._values = np.full(len(self.normal_ids), np.nan)
         self._heard = np.full(len(self.normal_ids), NEVER_NS, dtype=np.int64)
         self._fresh = np.empty(len(self.normal_ids))
-        # The record behind the verdict: 28 bytes a sample in typed arrays rather than about 100 in
-        # lists of Python numbers, since it grows with the run (a 30-minute run at 50 Hz: 2.5 MB).
-        self._times = array('d')
-        self._highs = array('d')
-        self._lows = array('d')
-        self._known = array('i')
+        # The record behind the verdict, 28 bytes a sample (a 30-minute run at 50 Hz: 2.5 MB), written
+        # in full now (np.full touches every page) so that a long run allocates nothing as it goes.
+        self._record = _Record(max(int(capacity), 16))
         self.start_ns: int | None = None
         self.largest_excursion = 0.0
         self.consensus_since_s: float | None = None
@@ -106,7 +109,8 @@ class Observer:
         """The observer of the monitor ``view`` (:func:`ftrc_core.views.monitor_view`)."""
         return cls(normal_ids=view.normal_ids, m0=view.m0, M0=view.M0, alpha=view.alpha, epsilon=view.epsilon,
                    tolerance=view.tolerance, dt_s=view.dt_s, duration_s=view.duration_s,
-                   stale_after_ns=round(stale_after_s * 1e9))
+                   stale_after_ns=round(stale_after_s * 1e9),
+                   capacity=math.ceil(view.duration_s * view.sample_rate_hz) + 16)
 
     @property
     def states(self) -> np.ndarray:
@@ -116,7 +120,7 @@ class Observer:
     @property
     def samples(self) -> int:
         """Samples taken so far."""
-        return len(self._times)
+        return self._record.size
 
     def start(self, start_ns: int) -> bool:
         """Time 0 of the experiment [ns since the epoch]; False when it is the one already known."""
@@ -158,10 +162,7 @@ class Observer:
             self.consensus_since_s = None
         elif self.consensus_since_s is None:
             self.consensus_since_s = t
-        self._times.append(t)
-        self._highs.append(high)
-        self._lows.append(low)
-        self._known.append(int(known.size))
+        self._record.append(t, high, low, int(known.size))
         self.latest = Sample(t_s=t, high=high, low=low, v=v, known=int(known.size), excursion=excursion)
         return self.latest
 
@@ -173,12 +174,35 @@ class Observer:
         end is judged only over what it holds.  Without a start every
         condition is not judged.
         """
+        times, highs, lows, known = self._record.columns()
         return verdict_from_extremes(
-            np.array(self._times), np.array(self._highs), np.array(self._lows), alpha=self.alpha,
+            times, highs, lows, alpha=self.alpha,
             epsilon=self.epsilon, tolerance=self.tolerance, tolerance_s=self.dt_s, m0=self.m0, M0=self.M0,
             end_s=self.duration_s, record_end_s=record_end_s,
             start_source=START_SOURCE if self.start_ns is not None else None,
-            known=np.array(self._known, dtype=np.int64), expected_agents=len(self.normal_ids))
+            known=known, expected_agents=len(self.normal_ids))
+
+
+class _Record:
+    """Samples (t [s], M, m, how many known) in preallocated columns; doubles when full."""
+
+    def __init__(self, capacity: int) -> None:
+        self.size = 0
+        self._columns = np.full((3, capacity), np.nan)
+        self._known = np.full(capacity, -1, dtype=np.int64)
+
+    def append(self, t_s: float, high: float, low: float, known: int) -> None:
+        if self.size == self._known.size:
+            self._columns = np.concatenate([self._columns, np.full_like(self._columns, np.nan)], axis=1)
+            self._known = np.concatenate([self._known, np.full_like(self._known, -1)])
+        self._columns[:, self.size] = (t_s, high, low)
+        self._known[self.size] = known
+        self.size += 1
+
+    def columns(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Copies of the times, highs, lows and known counts so far."""
+        times, highs, lows = self._columns[:, :self.size].copy()
+        return times, highs, lows, self._known[:self.size].copy()
 
 
 __all__ = ['START_SOURCE', 'Observer', 'Sample']
