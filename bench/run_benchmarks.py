@@ -284,7 +284,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f'bench: {name} ...', flush=True)
         rows = measure()
         results[name] = rows
-        body = f'Measured {stamp} with `{command}` (via `make bench`) on {machine()}.\n\n{table(rows)}'
+        via = f"`bench/run_benchmarks.py --only {' '.join(args.only)}`" if args.only else '`make bench`'
+        body = f'Measured {stamp} with `{command}` (via {via}) on {machine()}.\n\n{table(rows)}'
         print(body, flush=True)
         text = replace_section(text, name, body)
     if not args.only:
