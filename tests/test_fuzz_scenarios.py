@@ -368,7 +368,21 @@ json.dump(dict(code=code, timed_out=timed_out, left_behind=left, peak_rss=rss), 
 '''
 SCRIPT_CASES = ['alias-bomb', 'recursive-alias', 'latin-1', 'random-bytes', 'deep-nesting', 'duplicate-key',
                 'huge-int', 'huge-n', 'newline-in-key', 'nan-alpha', 'top-level-list', 'unknown-nested-key']
-SCRIPTS = ['simulate.py', 'run_network.py', 'robustness.py', 'compare.py']
+SCRIPTS = ['simulate.py', 'run_network.py', 'robustness.py', 'compare.py', 'attack_search.py', 'sweep.py',
+           'chaos.py', 'soak.py']
+
+
+def _script_arguments(script: str, out: Path) -> list[str]:
+    """What each script needs besides the file; small, so that a file that slips through ends fast."""
+    # --domain-id 999 is refused right after the scenario loads: a file that slips through
+    # fails this test (that message does not name the file) without starting a network.  chaos.py and
+    # soak.py check their options first; a file that slips through them starts a network, which the
+    # subreaper's timeout ends (and the test fails).
+    return {'run_network.py': ['--out', str(out), '--domain-id', '999'],
+            'attack_search.py': ['--budget', '1', '--out', str(out.with_suffix('.yaml'))],
+            'sweep.py': ['--grid', 'seed=1', '--out', str(out), '--no-plot'],
+            'chaos.py': ['--runs', '1', '--duration', '3', '--out', str(out)],
+            'soak.py': ['--minutes', '0.1', '--out', str(out)]}.get(script, [])
 
 
 def _run_one(folder: Path, script: str, case: str) -> dict[str, Any]:
@@ -377,9 +391,7 @@ def _run_one(folder: Path, script: str, case: str) -> dict[str, Any]:
     flag = ['--scenario'] if script == 'robustness.py' else []
     wrapper = [sys.executable, '-c', _SUBREAPER, str(SCRIPT_MEMORY), str(SCRIPT_TIMEOUT_S), str(report),
                sys.executable, str(REPO / 'scripts' / script), *flag]
-    # --domain-id 999 is refused right after the scenario loads: a file that slips through
-    # fails this test (that message does not name the file) without starting a network.
-    extra = ['--out', str(out), '--domain-id', '999'] if script == 'run_network.py' else []
+    extra = _script_arguments(script, out)
     started = time.monotonic()  # the wrapper's own start (~0.05 s) counts against the script
     proc = subprocess.run([*wrapper, str(file), *extra], check=False, capture_output=True,
                           text=True, errors='replace', timeout=SCRIPT_TIMEOUT_S + 20, cwd=REPO)
@@ -410,5 +422,5 @@ def test_every_script_refuses_the_corpus_with_exit_2_and_one_line(
     lines = run['stderr'].splitlines()
     assert len(lines) == 1 and lines[0].startswith(f"error: {run['file']}: "), run['stderr'][-2000:]
     assert run['code'] == 2
-    if script == 'run_network.py':
-        assert not run['out'].exists(), 'run_network.py made its output folder before refusing the scenario'
+    if script in ('run_network.py', 'chaos.py', 'soak.py'):
+        assert not run['out'].exists(), f'{script} made its output folder before refusing the scenario'
