@@ -67,17 +67,16 @@ class ControlLaw:
     f: int
     alpha: float
     g: GFunction
+    deadband: float = 0.0  #: the kernel's dead zone, rule (f) of :mod:`ftrc_core.protocol` [units of g]
 
     @classmethod
     def from_scenario(cls, scenario: Scenario) -> ControlLaw:
-        """The law of ``scenario`` (protocol, F, alpha [state units / s], g)."""
-        return cls(protocol=scenario.protocol, f=scenario.f, alpha=scenario.alpha, g=scenario.g)
+        """The law of ``scenario`` (protocol, F, alpha [state units / s], g, deadband [units of g])."""
+        return cls(scenario.protocol, scenario.f, scenario.alpha, scenario.g, scenario.deadband)
 
     def wire(self, x: np.ndarray | float) -> np.ndarray:
         """What an agent at state ``x`` sends: ``g(x)`` for FTRC, else ``x`` itself (a new array)."""
-        if self.protocol is Protocol.FTRC:
-            return self.g(x)
-        return np.array(x, dtype=np.float64)
+        return self.g(x) if self.protocol is Protocol.FTRC else np.array(x, dtype=np.float64)
 
 
 def fresh_inputs(values: np.ndarray, heard_ns: np.ndarray, now_ns: int, stale_after_ns: int | None,
@@ -354,7 +353,7 @@ class AgentBank:
         np.take(self._inputs, chunk.table, out=chunk.received)
         control_inputs(self.law.protocol, self._wire[chunk.lo:chunk.hi], chunk.received, self.law.f,
                        self.law.alpha, scratch=chunk.scratch, out=self._u[chunk.lo:chunk.hi],
-                       dropped=self._non_finite[chunk.lo:chunk.hi])
+                       dropped=self._non_finite[chunk.lo:chunk.hi], deadband=self.law.deadband)
 
     def status(self, now_ns: int) -> tuple[AgentStatus, ...]:
         """Every agent's :class:`AgentStatus` at ``now_ns``."""

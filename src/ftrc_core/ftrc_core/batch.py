@@ -45,21 +45,21 @@ from .timing import StepClock
 
 
 class BatchError(FtrcError):
-    """Scenarios that cannot share one bank (a different graph, n, dt, protocol, F, alpha or g)."""
+    """Scenarios that cannot share one bank (a different graph, n, dt, protocol, F, alpha, g or deadband)."""
 
 
 def batch_key(scenario: Scenario) -> tuple[object, ...]:
-    """What scenarios must share to run in one batch: graph, n, dt [s], protocol, F, alpha, g.
+    """What scenarios must share to run in one batch: graph, n, dt [s], protocol, F, alpha, g, deadband.
 
     Group scenarios by this key (a sweep over ``n`` or ``graph.k`` needs one
     batch per value).
     """
     g_spec = scenario.g.spec()
     return (scenario.graph, scenario.n, scenario.dt_s, scenario.protocol, scenario.f, scenario.alpha,
-            g_spec if isinstance(g_spec, str) else repr(sorted(g_spec.items())))
+            g_spec if isinstance(g_spec, str) else repr(sorted(g_spec.items())), scenario.deadband)
 
 
-_KEY_NAMES = ('graph', 'n', 'dt_s', 'protocol', 'f', 'alpha', 'g')
+_KEY_NAMES = ('graph', 'n', 'dt_s', 'protocol', 'f', 'alpha', 'g', 'deadband')
 
 
 def check_batchable(scenarios: Sequence[Scenario]) -> None:

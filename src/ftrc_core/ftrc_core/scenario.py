@@ -57,6 +57,7 @@ class Scenario:
     force: bool
     warnings: tuple[str, ...]
     base_dir: Path | None = None
+    deadband: float = 0.0  #: the input kernel's dead zone, rule (f) of :mod:`ftrc_core.protocol` [units of g]
 
     @property
     def n(self) -> int:
@@ -232,6 +233,7 @@ def parse_scenario(raw: Any, *, source: str = '<scenario>', base_dir: Path | Non
     folder = base_dir or Path.cwd()
     graph = schema.read_graph(raw['graph'], n, seed, folder)
     f, alpha, protocol, g = schema.read_law(raw)
+    deadband = schema.read_deadband(raw)
     dt, duration = schema.read_timing(raw)
     initial = schema.read_initial_states(raw['initial_states'], n, seed)
     embedded = _embedded_adversaries(raw, folder, bag_loader)
@@ -255,7 +257,7 @@ def parse_scenario(raw: Any, *, source: str = '<scenario>', base_dir: Path | Non
         description=str(raw.get('description') or ''), graph=graph, protocol=protocol, f=f,
         alpha=alpha, g=g, dt_s=dt, duration_s=duration, seed=seed, initial_states=initial,
         adversaries=adversaries, epsilon=epsilon, bag=bag, force=forced, warnings=tuple(problems),
-        base_dir=base_dir,
+        base_dir=base_dir, deadband=deadband,
     )
 
 

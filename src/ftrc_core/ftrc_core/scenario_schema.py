@@ -37,7 +37,7 @@ DEFAULT_DT_S = 0.01  #: the control step when neither ``rate_hz`` nor ``dt_s`` i
 
 REQUIRED = frozenset({'version', 'n', 'graph', 'f', 'alpha', 'duration_s', 'initial_states'})
 TOP_KEYS = REQUIRED | frozenset({'name', 'description', 'protocol', 'g', 'rate_hz', 'dt_s', 'seed',
-                                 'adversaries', 'analysis', 'bag', 'force'})
+                                 'adversaries', 'analysis', 'bag', 'deadband', 'force'})
 GRAPH_KEYS: Mapping[str, frozenset[str]] = MappingProxyType({
     'circulant': frozenset({'k'}), 'undirected_circulant': frozenset({'k'}), 'complete': frozenset(),
     'erdos_renyi': frozenset({'p', 'seed'}), 'file': frozenset({'path'}),
