@@ -37,7 +37,7 @@ import numpy as np
 import yaml
 
 from ftrc_cli.common import REPO, CliError, run
-from ftrc_core.protocol import Protocol, control_input
+from ftrc_core.protocol import Protocol, control_input, control_inputs
 from ftrc_core.scenario import Scenario, load_scenario
 from ftrc_core.simulator import SimulationResult, simulate
 from ftrc_core.traces import write_csv_trace
@@ -218,6 +218,27 @@ def diagnose(record: Record, ours: np.ndarray, step: int, constants: Constants) 
     return found
 
 
+def sum_orders(record: Record, constants: Constants) -> dict[str, object]:
+    """The two orders of summing at every step of FTRC's run: how far apart, how near the dead zone's edge.
+
+    FTRC.m adds the kept larger differences descending, then the smaller ascending (``ones' * v``);
+    the kernel adds them all ascending.  The inputs, hence the states, agree while no sum lies
+    within that gap of ``+-deadband`` (or of 0 without a dead zone).
+    """
+    x, f, edge = record.states[:-1], record.f, constants.deadband
+    table = np.array([np.asarray(record.in_neighbours(i)) - 1 for i in record.normal])  # (m, d)
+    own = x[:, np.asarray(record.normal) - 1].reshape(-1)
+    received = x[:, table].reshape(own.size, -1).T.copy()  # column (step, agent), the kernel's layout
+    ours = control_inputs(Protocol.ARCP, own, received, f, 1.0)
+    theirs = np.array([authors_sum(float(own[c]), received[:, c], f) for c in range(own.size)])
+    decided = [np.where(np.abs(s) < edge, 0.0, np.sign(s)) for s in (ours, theirs)]
+    return {'evaluations': int(own.size), 'sums_differing': int((ours != theirs).sum()),
+            'max_abs_sum_difference': float(np.abs(ours - theirs).max(initial=0.0)),
+            'closest_to_edge': float(np.abs(np.abs(theirs) - edge).min(initial=np.inf)),
+            'in_dead_zone': int((np.abs(theirs) < edge).sum()),
+            'decisions_differing': int((decided[0] != decided[1]).sum())}
+
+
 def compare(record: Record, result: SimulationResult, constants: Constants,
             tolerance: float) -> dict[str, object]:
     """V(t) and the states of both runs, sample by sample; ``equal`` when max |dV| <= ``tolerance``."""
@@ -310,10 +331,9 @@ def _checked(args: argparse.Namespace) -> tuple[Constants, str | None]:
 
 
 def _text(summary: dict[str, object]) -> str:
-    lines = [f'{key:<28} {json.dumps(value)}' for key, value in summary.items()
-             if key != 'first_state_difference']
-    if 'first_state_difference' in summary:
-        lines.append(f'first_state_difference       {json.dumps(summary["first_state_difference"])}')
+    last = ('first_state_difference', 'sum_orders')
+    lines = [f'{key:<28} {json.dumps(value)}' for key, value in summary.items() if key not in last]
+    lines += [f'{key:<28} {json.dumps(summary[key])}' for key in last if key in summary]
     lines.append(f'verdict                      {"EQUAL" if summary["equal"] else "DIFFERENT"} '
                  f'(tolerance {summary["tolerance"]:g} on |V_ours - V_theirs|)')
     return '\n'.join(lines)
@@ -345,6 +365,7 @@ def _main(args: argparse.Namespace) -> int:
                                   'deadband': constants.deadband, 'steps': record.states.shape[0] - 1,
                                   'misbehaving': list(record.misbehaving), 'graph_matches': True}
     summary.update(compare(record, result, constants, args.tolerance))
+    summary['sum_orders'] = sum_orders(record, constants)
     summary['out'] = str(out)
     (out / 'compare.json').write_text(json.dumps(summary, indent=2) + '\n', encoding='utf-8')
     write_csv_trace(out / 'v.csv', result.times, {'v_theirs': record.v(), 'v_ours': result.v})
@@ -358,4 +379,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 __all__ = ['Constants', 'Record', 'authors_sum', 'compare', 'graph_differences', 'main', 'read_constants',
-           'read_record', 'scenario_document', 'write_scenario']
+           'read_record', 'scenario_document', 'sum_orders', 'write_scenario']
