@@ -34,9 +34,6 @@ from .conftest import SCRIPTS
 
 #: Column counts that take the reference path, the network paths, and more than one block.
 WIDTHS = (1, 7, NETWORK_MIN_COLUMNS + 88, 9000)
-PLUMBED = 'deadband' in getattr(Scenario, '__dataclass_fields__', {})
-NOT_PLUMBED = ('Scenario has no deadband field: the scenario plumbing (scenario.py, bank.py, batch.py; '
-               '/tmp/ftrc/deadband_plumbing.patch) is not applied')
 
 
 def bits(values: np.ndarray) -> np.ndarray:
@@ -165,7 +162,6 @@ def _scenario(**extra: object) -> Scenario:
     return parse_scenario(raw)
 
 
-@pytest.mark.skipif(not PLUMBED, reason=NOT_PLUMBED)
 def test_simulator_zero_deadband_is_bit_for_bit_and_a_band_stops_agents() -> None:
     plain, zero = simulate(_scenario()), simulate(_scenario(deadband=0))
     band = simulate(_scenario(deadband=0.5))
@@ -175,7 +171,6 @@ def test_simulator_zero_deadband_is_bit_for_bit_and_a_band_stops_agents() -> Non
     assert band.v[-1] > plain.v[-1]  # agents stop once their kept sums are inside the band
 
 
-@pytest.mark.skipif(not PLUMBED, reason=NOT_PLUMBED)
 def test_simulate_script_refuses_a_bad_deadband(python: str) -> None:
     done = subprocess.run([python, str(SCRIPTS / 'simulate.py'), '--set', 'deadband=-1'],
                           capture_output=True, text=True, timeout=120, check=False)

@@ -29,14 +29,11 @@ from ftrc_cli.octave_compare import (
     scenario_document,
     write_scenario,
 )
-from ftrc_core.scenario import Scenario, load_scenario
+from ftrc_core.scenario import load_scenario
 from ftrc_core.traces import read_csv_trace
 
 from .conftest import SCRIPTS
 
-PLUMBED = 'deadband' in getattr(Scenario, '__dataclass_fields__', {})
-NOT_PLUMBED = ('the scenario key deadband is not plumbed yet (scenario.py, bank.py, batch.py; '
-               '/tmp/ftrc/deadband_plumbing.patch)')
 #: The lines of FTRC.m that read_constants reads (a synthetic file: not the authors' code).
 CONSTANT_LINES = ('maxsteps = 50000;\n', 'dt = .0001;\n', 'g = @identity;\n', 'alpha = 10;\n',
                   '        if abs(sum) < .01\n')
@@ -133,7 +130,6 @@ def test_scenario_has_the_run_and_the_traces_hold_each_step(tmp_path: Path) -> N
     assert [trace.at(s * 1e-4) for s in range(31)] == data[:, 1].tolist()  # step s holds data(:, s + 1)
 
 
-@pytest.mark.skipif(not PLUMBED, reason=NOT_PLUMBED)
 def test_synthetic_record_compares_bit_for_bit(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     constants = Constants(50000, 1e-4, 10.0, 0.01)
     data, adjacency = synthetic_run(11, 8, 2, 400, (2, 7), 3, constants)
@@ -170,7 +166,6 @@ def _authors_dir() -> Path | None:
 @pytest.mark.skipif(shutil.which('octave-cli') is None, reason='octave-cli is not installed')
 @pytest.mark.skipif(_authors_dir() is None, reason='$FTRC_AUTHORS_DIR does not name a folder with FTRC.m '
                     '(a checkout of jusevitch/FTRC)')
-@pytest.mark.skipif(not PLUMBED, reason=NOT_PLUMBED)
 def test_authors_ftrc_m_under_octave_gives_our_v(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     authors = _authors_dir()
     assert authors is not None
