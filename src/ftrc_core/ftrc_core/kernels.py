@@ -66,8 +66,9 @@ from .networks import MAX_WIDTH, Network, selection_network, sorting_network
 DBL_MAX = float(np.finfo(np.float64).max)
 #: Columns the kernel processes together (a block of d rows stays in a core's cache).
 BLOCK_COLUMNS = 8192
-#: Fewest columns for which the network paths beat ``numpy.sort``: they make about 80 numpy calls
-#: per block (measured here: about 45 us fixed, against 8 us + 0.1 us per column for the reference).
+#: Fewest columns for which the network paths are used instead of ``numpy.sort``: they make about
+#: 80 numpy calls per block, a fixed cost that only wide blocks repay (a speed choice: both paths
+#: give the same bits, tests/test_filter.py).
 NETWORK_MIN_COLUMNS = 512
 _UNIT_ROUNDOFF = 2.0 ** -53
 _SMALLEST_NORMAL = 2.0 ** -1022

@@ -330,8 +330,9 @@ def control_inputs_vectorized(
     overwrite_received: bool = False,
     deadband: float = 0.0,
 ) -> np.ndarray:
-    """:func:`control_inputs` with the former signature: ``received`` ``(n, d)`` (``neighbour_axis=1``)
-    or ``(d, n)`` (0); ``overwrite_received`` is ignored (the kernel never writes ``received``)."""
+    """:func:`control_inputs` with the agents on either axis: ``received`` ``(n, d)``
+    (``neighbour_axis=1``) or ``(d, n)`` (0), for callers that hold one row per agent;
+    ``overwrite_received`` is accepted and ignored (the kernel never writes ``received``)."""
     del overwrite_received
     layout = received.T if neighbour_axis == 1 else received
     own = np.asarray(own_values, dtype=np.float64)
