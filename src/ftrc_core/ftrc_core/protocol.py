@@ -319,24 +319,11 @@ def ftrc_input(own_value: float, kept_values: Sequence[float], alpha: float, dea
     return float(control_inputs(Protocol.FTRC, own, column, 0, alpha, deadband=deadband)[0])
 
 
-def control_inputs_vectorized(
-    protocol: Protocol,
-    own_values: np.ndarray,
-    received: np.ndarray,
-    f: int,
-    alpha: float,
-    *,
-    neighbour_axis: int = 1,
-    overwrite_received: bool = False,
-    deadband: float = 0.0,
-) -> np.ndarray:
-    """:func:`control_inputs` with the agents on either axis: ``received`` ``(n, d)``
-    (``neighbour_axis=1``) or ``(d, n)`` (0), for callers that hold one row per agent;
-    ``overwrite_received`` is accepted and ignored (the kernel never writes ``received``)."""
-    del overwrite_received
-    layout = received.T if neighbour_axis == 1 else received
+def control_inputs_vectorized(protocol: Protocol, own_values: np.ndarray, received: np.ndarray, f: int,
+                              alpha: float, *, deadband: float = 0.0) -> np.ndarray:
+    """:func:`control_inputs` with one row per agent: ``received`` of shape ``(n, d)``."""
     own = np.asarray(own_values, dtype=np.float64)
-    return control_inputs(protocol, own, layout, f, alpha, deadband=deadband)
+    return control_inputs(protocol, own, received.T, f, alpha, deadband=deadband)
 
 
 __all__ = [
