@@ -48,7 +48,6 @@ recipient whose state is unknown gets the median of the known states, or
 from __future__ import annotations
 
 import math
-import sys
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from types import MappingProxyType
@@ -56,6 +55,7 @@ from types import MappingProxyType
 import numpy as np
 
 from .errors import SignalError
+from .exact_polynomials import finite_number
 from .gfunctions import GFunction
 from .graphs import Digraph
 from .protocol import Protocol, control_inputs
@@ -361,13 +361,11 @@ def validate_attack(spec: Mapping[str, object], where: str) -> dict[str, object]
     for key in ('margin', 'fallback', 'band'):
         if key not in spec:
             continue
-        value = spec[key]
-        # abs() > the largest float compares an int exactly, where math.isfinite would raise OverflowError.
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or abs(value) > sys.float_info.max \
-                or math.isnan(value):
-            raise SignalError(f'{where}.{key}: must be a finite number, got {value!r}')
+        value = finite_number(spec[key])
+        if value is None:
+            raise SignalError(f'{where}.{key}: must be a finite number, got {spec[key]!r}')
         if key in ('margin', 'band') and value < 0:
-            raise SignalError(f'{where}.{key}: must be >= 0 [state units], got {value!r}')
+            raise SignalError(f'{where}.{key}: must be >= 0 [state units], got {spec[key]!r}')
     if 'others' in spec and spec['others'] not in STALL_OTHERS:
         raise SignalError(f'{where}.others: must be one of {", ".join(STALL_OTHERS)}, got {spec["others"]!r}')
     return dict(spec)
