@@ -37,20 +37,13 @@ from ftrc_core.robustness_sat import RobustnessTimeoutError, sat_robustness
 Maker = Callable[[int, int], graphs.Digraph]
 
 
-def random_in_degree(n: int, k: int, rng: np.random.Generator) -> graphs.Digraph:
-    """The authors' second family: every agent hears from k agents drawn uniformly from the others."""
-    rows = tuple(tuple(sorted(int(j) + 1 for j in rng.choice(np.delete(np.arange(n), i), size=k,
-                                                              replace=False))) for i in range(n))
-    return graphs.Digraph(n=n, in_neighbours=rows)
-
-
 FAMILIES: dict[str, Maker] = {
     'erdos_renyi p=0.3': lambda n, seed: graphs.erdos_renyi(n, 0.3, np.random.default_rng(seed)),
     'erdos_renyi p=0.5': lambda n, seed: graphs.erdos_renyi(n, 0.5, np.random.default_rng(seed)),
     'erdos_renyi p=0.8': lambda n, seed: graphs.erdos_renyi(n, 0.8, np.random.default_rng(seed)),
-    'in_degree k=3': lambda n, seed: random_in_degree(n, 3, np.random.default_rng(seed)),
-    'in_degree k=4': lambda n, seed: random_in_degree(n, 4, np.random.default_rng(seed)),
-    'in_degree k=5': lambda n, seed: random_in_degree(n, 5, np.random.default_rng(seed)),
+    'in_degree k=3': lambda n, seed: graphs.random_in_degree(n, 3, np.random.default_rng(seed)),
+    'in_degree k=4': lambda n, seed: graphs.random_in_degree(n, 4, np.random.default_rng(seed)),
+    'in_degree k=5': lambda n, seed: graphs.random_in_degree(n, 5, np.random.default_rng(seed)),
     'circulant k=15': lambda n, seed: graphs.circulant(n, 15),
 }
 #: Scan steps: the random families grow fast in difficulty, the sparse ones slowly.

@@ -92,13 +92,6 @@ def test_sat_r_equals_brute_force_with_both_encodings():
             check_witness(graph, result.r, result.witness)
 
 
-def random_in_degree(n: int, k: int, rng: np.random.Generator) -> graphs.Digraph:
-    """The authors' second family: every agent hears from k agents drawn uniformly from the others."""
-    rows = tuple(tuple(sorted(int(j) + 1 for j in rng.choice(np.delete(np.arange(n), i), size=min(k, n - 1),
-                                                              replace=False))) for i in range(n))
-    return graphs.Digraph(n=n, in_neighbours=rows)
-
-
 def seeded_families(count: int, rng: np.random.Generator) -> list[tuple[str, graphs.Digraph]]:
     """Erdos-Renyi p in {0.3, 0.5, 0.8}, k random in-neighbours k in {3, 4, 5}, circulants, n in 8..22."""
     cases = []
@@ -110,7 +103,7 @@ def seeded_families(count: int, rng: np.random.Generator) -> list[tuple[str, gra
             cases.append((f'erdos_renyi({n},{p})#{index}', graphs.erdos_renyi(n, p, rng)))
         elif kind == 1:
             k = 3 + index % 3
-            cases.append((f'in_degree({n},{k})#{index}', random_in_degree(n, k, rng)))
+            cases.append((f'in_degree({n},{k})#{index}', graphs.random_in_degree(n, k, rng)))
         elif kind == 2:
             k = int(rng.integers(1, n))
             cases.append((f'circulant({n},{k})#{index}', graphs.circulant(n, k)))
@@ -153,8 +146,8 @@ def test_the_formula_is_satisfiable_exactly_from_r_on():
 def test_sat_at_n40_returns_a_valid_witness(case):
     rng = np.random.default_rng(1)
     graph = {'erdos_renyi p=0.8': lambda: graphs.erdos_renyi(40, 0.8, rng),
-             'in_degree k=3': lambda: random_in_degree(40, 3, rng),
-             'in_degree k=5': lambda: random_in_degree(40, 5, rng),
+             'in_degree k=3': lambda: graphs.random_in_degree(40, 3, rng),
+             'in_degree k=5': lambda: graphs.random_in_degree(40, 5, rng),
              'circulant k=15': lambda: graphs.circulant(40, 15)}[case]()
     result = robustness(graph)
     assert result.method == 'sat'

@@ -175,6 +175,19 @@ def erdos_renyi(n: int, p: float, rng: np.random.Generator) -> Digraph:
     return Digraph(n=n, in_neighbours=rows)
 
 
+def random_in_degree(n: int, k: int, rng: np.random.Generator) -> Digraph:
+    """Every agent hears from ``min(k, n - 1)`` agents drawn uniformly from the others.
+
+    The second benchmark family of Usevitch & Panagou's robustness study (beside Erdos-Renyi).
+
+    >>> random_in_degree(5, 2, np.random.default_rng(1)).in_degrees().tolist()
+    [2, 2, 2, 2, 2]
+    """
+    rows = tuple(tuple(sorted(int(j) + 1 for j in rng.choice(np.delete(np.arange(n), i), size=min(k, n - 1),
+                                                              replace=False))) for i in range(n))
+    return Digraph(n=n, in_neighbours=rows)
+
+
 def load_graph_file(path: Path, *, max_agents: int = MAX_FILE_AGENTS) -> Digraph:
     """Read explicit in-neighbour lists from a YAML file.
 
