@@ -37,6 +37,7 @@ import numpy as np
 import yaml
 
 from ftrc_cli.common import REPO, CliError, run
+from ftrc_core.analysis import extremes
 from ftrc_core.protocol import Protocol, control_input, control_inputs
 from ftrc_core.scenario import Scenario, load_scenario
 from ftrc_core.simulator import SimulationResult, simulate
@@ -83,8 +84,7 @@ class Record:
 
     def v(self) -> np.ndarray:
         """FTRC's V(t) = max - min over the normal agents, at every sample."""
-        normal = self.states[:, np.asarray(self.normal) - 1]
-        return np.asarray(normal.max(axis=1) - normal.min(axis=1))
+        return extremes(self.states[:, np.asarray(self.normal) - 1])[2]
 
 
 def read_constants(ftrc_m: Path) -> Constants:
