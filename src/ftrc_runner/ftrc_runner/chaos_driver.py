@@ -43,6 +43,7 @@ from .chaos import (
 )
 from .cleaner import process_alive as _alive
 from .environment import REPO
+from .events import EventReader
 from .shm import SHM, lockless_fastdds_ports, stale_fastdds_segments
 from .supervisor import parent_death_preexec
 
@@ -157,10 +158,10 @@ def _send(target: str, pid: int | None, signum: signal.Signals) -> bool:
     return True
 
 
-def _due(plan: ChaosPlan, out: Path, pids: dict[str, int], origins: dict[Phase, int]) -> list[Step]:
-    """The steps of the phases whose origin (the spawn, the start) ``events.jsonl`` now shows."""
+def _due(plan: ChaosPlan, events: EventReader, pids: dict[str, int], origins: dict[Phase, int]) -> list[Step]:
+    """The steps of the phases whose origin (the spawn, the start) the new lines of ``events.jsonl`` show."""
     steps: list[Step] = []
-    for event in _events(out):
+    for event in events.new_events():
         if event['event'] == 'spawned' and Phase.DISCOVERY not in origins:
             processes = event['processes']
             listed = processes if isinstance(processes, list) else []
@@ -182,9 +183,10 @@ def drive(plan: ChaosPlan, runner: subprocess.Popen[bytes], out: Path) -> tuple[
     done: dict[int, Done] = {}
     mine: set[str] = set()
     deadline, next_look = time.monotonic() + plan.duration_s + 150.0, 0.0
+    events = EventReader(out / 'events.jsonl')
     while runner.poll() is None and time.monotonic() < deadline:
         if len(origins) < 2:
-            pending += _due(plan, out, pids, origins)
+            pending += _due(plan, events, pids, origins)
         now = time.time_ns()
         for step in sorted(s for s in pending if s[0] <= now):
             pending.remove(step)

@@ -20,7 +20,7 @@ import os
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import IO, Self
+from typing import IO, Any, Self
 
 
 class Event(enum.Enum):
@@ -88,6 +88,27 @@ class EventLog:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+@dataclass(slots=True)
+class EventReader:
+    """``events.jsonl`` read as it grows: each :meth:`new_events` returns the complete lines written
+    since the last call, so a poll reads what is new, not the whole file."""
+
+    path: Path
+    offset: int = 0
+
+    def new_events(self) -> list[dict[str, Any]]:
+        """The events of the complete lines added since the last call ([] while the file is missing)."""
+        try:
+            with self.path.open('rb') as file:
+                file.seek(self.offset)
+                chunk = file.read()
+        except OSError:
+            return []
+        complete = chunk[:chunk.rfind(b'\n') + 1]
+        self.offset += len(complete)
+        return [json.loads(line) for line in complete.splitlines()]
 
 
 class RunState(enum.Enum):

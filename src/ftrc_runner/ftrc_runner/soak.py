@@ -34,6 +34,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .events import EventReader
+
 #: Warm-up excluded from the RSS and bag criteria [s].
 WARMUP_S = 60.0
 RSS_GROWTH_LIMIT, BAG_LINEARITY_LIMIT, LATE_DRIFT_LIMIT = 0.05, 0.05, 0.02
@@ -109,23 +111,17 @@ class EventTail:
     """``events.jsonl`` read as it grows: the start, the progress events, whether the experiment is over."""
 
     path: Path
-    offset: int = 0
     start_ns: int | None = None
     finished: bool = False
     progress: list[dict[str, object]] = field(default_factory=list)
+    reader: EventReader = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.reader = EventReader(self.path)
 
     def read(self) -> None:
         """Take the complete lines written since the last call."""
-        try:
-            with self.path.open('rb') as file:
-                file.seek(self.offset)
-                chunk = file.read()
-        except OSError:
-            return
-        complete = chunk[:chunk.rfind(b'\n') + 1]
-        self.offset += len(complete)
-        for line in complete.splitlines():
-            event = json.loads(line)
+        for event in self.reader.new_events():
             if event['event'] == 'start':
                 self.start_ns = int(event['start_ns'])
             elif event['event'] == 'progress':
