@@ -205,6 +205,16 @@ class KilledRun:
     stderr: str
 
 
+def _states_recorded(bag: Path) -> int:
+    """How many of the paper's normal agents have /state in the bag flushed so far (0 while unreadable)."""
+    try:
+        floats = read_run(bag).floats
+    except Exception:  # noqa: BLE001 - a bag being created or flushed reads as not there yet
+        return 0
+    return sum(1 for topic in floats if topic.endswith('/state') and topic != '/ftrc/agent_2/state'
+               and topic != '/ftrc/agent_13/state')
+
+
 def _monitor_pid(out: Path) -> int:
     """The monitor's pid from ``out/processes.json`` (written once every node is spawned)."""
     assert wait_for(lambda: (out / 'processes.json').exists(), 90.0), 'no processes.json'
@@ -364,18 +374,14 @@ def test_a_monitor_killed_before_the_start_is_announced_leaves_a_bag_with_no_sta
     moments: dict[str, int] = {}
 
     def kill(run: LiveRun) -> None:
-        def all_heard() -> bool:
-            return find_event(run.out, 'discovery', lambda e: e['started'] >= e['of']) is not None
-        def nearly_ready() -> bool:  # the runner announces the start once every node is ready
-            return find_event(run.out, 'discovery', lambda e: e['ready'] >= e['of'] - 1) is not None
-        assert wait_for(lambda: all_heard() or run.process.poll() is not None, 120.0, interval_s=0.005)
-        # Freeze the runner so that it cannot announce the start, however fast discovery ends; the
-        # nodes go on publishing x(0) and the recorder flushes what it heard (every 0.5 s).
+        # Freeze the runner as soon as its nodes are spawned, so that it cannot announce the start
+        # however fast discovery goes; the nodes go on publishing x(0) and the recorder flushes what it
+        # heard (every 0.5 s).  The monitor is killed once its flushed bag holds every normal state.
+        run.wait_event('spawned', 90)
         os.kill(run.process.pid, signal.SIGSTOP)
         try:
-            assert find_event(run.out, 'connected') is None, 'too late: the network is connected'
-            wait_for(nearly_ready, 0.6, interval_s=0.005)
-            time.sleep(0.6)
+            bag = run.out / 'bag'
+            assert wait_for(lambda: _states_recorded(bag) >= 13, 90.0, interval_s=0.5), 'x(0) never recorded'
             os.kill(_monitor_pid(run.out), signal.SIGKILL)
             moments['killed_ns'] = time.time_ns()
         finally:
