@@ -16,7 +16,7 @@ SETUP_FILES := $(foreach p,$(PACKAGES),src/$(p)/setup.py)
 SCENARIO ?= scenarios/paper.yaml
 PYTEST_ARGS ?=
 
-.PHONY: setup run test bench lock clean distclean
+.PHONY: setup run test bench bench-scan lock clean distclean
 
 setup: $(VENV_STAMP) $(WS_STAMP)
 
@@ -56,6 +56,10 @@ test: setup
 
 bench: setup
 	$(PY) bench/run_benchmarks.py
+
+# The largest n per robustness family solved within 60 s of CPU (tens of minutes: not in `make bench`).
+bench-scan: setup
+	$(PY) bench/run_benchmarks.py --only robustness-scan
 
 # Re-pin every dependency from requirements.in in a scratch venv.
 lock:

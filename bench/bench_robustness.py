@@ -12,8 +12,9 @@ the directed 15-circulant, seed 1.
 for every one of the seeds, stepping n up from 40 until a graph takes longer.
 
 Prints one JSON object per graph (keys benchmark, graph, family, n, r, max_f,
-method, seconds (wall), cpu_seconds, peak_rss_mib), then a Markdown table stamped with the machine
-and date.
+method, seconds (wall), cpu_seconds, peak_rss_mib), with --scan then one per family
+(benchmark 'robustness_scan', family, largest_n, ended, seeds, limit_cpu_s), then a Markdown
+table stamped with the machine and date.
 """
 
 from __future__ import annotations
@@ -127,6 +128,9 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     found = [(family, *scan(family, FAMILIES[family], args.seeds, args.limit, args.n_max))
              for family in args.families]
+    for family, largest, why in found:
+        print(json.dumps({'benchmark': 'robustness_scan', 'family': family, 'largest_n': largest,
+                          'ended': why, 'seeds': args.seeds, 'limit_cpu_s': args.limit}), flush=True)
     print(f'\nMeasured {machine()}; seeds {args.seeds}, limit {args.limit:g} s of CPU per graph\n')
     print('| family | largest n solved within the limit (every seed) | scan ended |\n|---|---|---|')
     for family, largest, why in found:

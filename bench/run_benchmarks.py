@@ -24,6 +24,8 @@ from typing import Any
 
 import numpy as np
 
+from ftrc_cli.bench_targets import second_round_table, targets_table
+
 REPO = Path(__file__).resolve().parents[1]
 DOC = REPO / 'docs' / 'benchmarks.md'
 
@@ -51,9 +53,9 @@ def machine() -> str:
 Row = dict[str, Any]
 
 
-def run_json_lines(script: str, *args: str) -> list[Row]:
+def run_json_lines(script: str, *args: str, timeout_s: float = 900.0) -> list[Row]:
     out = subprocess.run([sys.executable, str(REPO / 'bench' / script), *args], capture_output=True,
-                         text=True, check=True, cwd=REPO, timeout=900)
+                         text=True, check=True, cwd=REPO, timeout=timeout_s)
     return [json.loads(line) for line in out.stdout.splitlines() if line.startswith('{')]
 
 
@@ -66,6 +68,25 @@ def robustness_table(rows: list[Row]) -> str:
         lines.append(f"| {row['graph']} | {row['family']} | {row['n']} | {row['method']} | {row['r']} | "
                      f"{row['max_f']} | {row['seconds']:.2f} | {row['cpu_seconds']:.2f} | "
                      f"{row['peak_rss_mib']:.0f} | {target if row['n'] == 40 else '-'} |")
+    return '\n'.join(lines)
+
+
+def scan_table(rows: list[Row]) -> str:
+    """The largest n per family solved within the CPU limit by every seed, against the DP's cap."""
+    lines = ['| family | largest n solved (every seed) | scan ended | slowest graph at that n [s CPU] |',
+             '|---|---|---|---|']
+    graphs = [row for row in rows if row['benchmark'] == 'robustness']
+    for row in (r for r in rows if r['benchmark'] == 'robustness_scan'):
+        at_largest = [float(g['cpu_seconds']) for g in graphs
+                      if g['family'] == row['family'] and g['n'] == row['largest_n']]
+        lines.append(f"| {row['family']} | {row['largest_n'] if row['largest_n'] is not None else '< 40'} | "
+                     f"{row['ended']} | {max(at_largest):.1f} |" if at_largest else
+                     f"| {row['family']} | < 40 | {row['ended']} | - |")
+    seeds: list[int] = next((r['seeds'] for r in rows if r['benchmark'] == 'robustness_scan'), [])
+    limit = next((r['limit_cpu_s'] for r in rows if r['benchmark'] == 'robustness_scan'), 60)
+    lines.append(f"\nSeeds {seeds} per n (one graph per n for the circulant), at most {limit:g} s of CPU "
+                 'per graph (the SAT search is single-threaded: on an idle machine its CPU time is its '
+                 'wall time).')
     return '\n'.join(lines)
 
 
@@ -122,133 +143,6 @@ def floor_table(rows: list[Row]) -> str:
     return '\n'.join(lines)
 
 
-class Targets:
-    """The targets table being built from one run's results: a line per target, met or not."""
-
-    def __init__(self, results: dict[str, list[Row]]) -> None:
-        self.results = results
-        self.net = {str(row['case']): row for row in results.get('network', [])}
-        self.lines = ['| target | measured | met |', '|---|---|---|']
-
-    def add(self, target: str, measured: str, met: bool | None) -> None:
-        verdict = '-' if met is None else 'met' if met else '**NOT met**'
-        self.lines.append(f'| {target} | {measured} | {verdict} |')
-
-    def case(self, name: str) -> Row | None:
-        """A network case's row, None if it did not run or failed."""
-        row = self.net.get(name)
-        return None if row is None or 'error' in row else row
-
-
-def _paper_targets(t: Targets) -> None:
-    paper = t.case('paper-200')
-    if paper:
-        t.add('paper network, a process per node, 200 Hz: >= 99% of ticks on time',
-              f"worst agent {paper['on_time_min']:.1%} "
-              f"({paper['rate_min_hz']:.1f}-{paper['rate_median_hz']:.1f} Hz)",
-              float(paper['on_time_min']) >= 0.99)
-        t.add('... one-hop latency p99 < 2 ms', f"p99 {_f(paper['hop_p99_ms'], '.2f')} ms (p50 "
-              f"{_f(paper['hop_p50_ms'], '.2f')} ms, {paper['hop_samples']} samples)",
-              paper['hop_p99_ms'] is not None and float(paper['hop_p99_ms']) < 2.0)
-        t.add('... whole network <= 1 core', f"{paper['cpu_cores']:.2f} cores",
-              float(paper['cpu_cores']) <= 1.0)
-        base = t.case('paper-200-callback')
-        if base:
-            t.add('... against the baseline (timer + callback per message), same run',
-                  f"CPU {base['cpu_cores']:.2f} -> {paper['cpu_cores']:.2f} cores "
-                  f"({float(paper['cpu_cores']) / float(base['cpu_cores']):.2f}x); worst on-time "
-                  f"{base['on_time_min']:.1%} -> {paper['on_time_min']:.1%}; one-hop p99 "
-                  f"{_f(base['hop_p99_ms'], '.2f', 'n/a (rclpy callbacks carry no DDS timestamps)')} -> "
-                  f"{_f(paper['hop_p99_ms'], '.2f')} ms", None)
-    hosts = t.case('paper-200-hosts')
-    if hosts:
-        t.add('paper network at 200 Hz in 2 agent hosts (same targets)',
-              f"on time {hosts['on_time_min']:.1%}, one-hop p99 {_f(hosts['hop_p99_ms'], '.2f')} ms, "
-              f"{hosts['cpu_cores']:.2f} cores",
-              float(hosts['on_time_min']) >= 0.99 and float(hosts['cpu_cores']) <= 1.0
-              and hosts['hop_p99_ms'] is not None and float(hosts['hop_p99_ms']) < 2.0)
-    n60 = t.case('n60-200-hosts')
-    if n60:
-        t.add('60 agents, nodes-per-process mode, 200 Hz: >= 99% on time',
-              f"worst agent {n60['on_time_min']:.1%}", float(n60['on_time_min']) >= 0.99)
-        t.add('... <= 1 core', f"{n60['cpu_cores']:.2f} cores (no bag)", float(n60['cpu_cores']) <= 1.0)
-
-
-def _tracks(row: Row) -> bool:
-    """Converged, and no later than 25% after the simulator."""
-    live, simulated = row['t_consensus_s'], row['simulated_t_consensus_s']
-    return bool(row['consensus_reached'] and simulated is not None
-                and float(live) <= 1.25 * float(simulated))
-
-
-def _large_network_targets(t: Targets) -> None:
-    n200 = t.case('n200-50-hosts')
-    reached = ('NOT reached' if n200 is None or not n200['consensus_reached']
-               else f"at {format(n200['t_consensus_s'], '.2f')} s")
-    t.add('>= 200 agents converge at 50 Hz',
-          'failed' if n200 is None else f"consensus {reached}"
-          f" (simulated {_f(n200['simulated_t_consensus_s'], '.2f')} s), {n200['cpu_cores']:.2f} cores",
-          bool(n200 and n200['consensus_reached']))
-    large = sorted((row for name, row in t.net.items() if name.endswith('-50-hosts') and 'error' not in row),
-                   key=lambda r: int(r['n']))
-    if not large:
-        return
-    tracking = [row for row in large if _tracks(row)]
-    converging = [row for row in large if row['consensus_reached']]
-    simulated = [_f(row['simulated_t_consensus_s'], '.2f', 'not reached') for row in large]
-    per_size = '; '.join(
-        f"{row['n']}: " + (f"live {row['t_consensus_s']:.2f} s / simulated {sim} s"
-                           if row['consensus_reached'] else f"live not reached / simulated {sim}")
-        + f", on time {row['on_time_min']:.1%}, wake-up p99 {_f(row['wake_p99_ms'], '.0f')} ms, "
-          f"{row['cpu_cores']:.2f} cores" for row, sim in zip(large, simulated, strict=True))
-    failed_cases = sorted(int(row['n']) for name, row in t.net.items()
-                          if name.endswith('-50-hosts') and 'error' in row)
-    t.add('largest network that converges at 50 Hz (of those tried, epsilon 2)',
-          f"tracks the simulator up to {tracking[-1]['n'] if tracking else 'none'} agents; "
-          f"converges at all up to {converging[-1]['n'] if converging else 'none'} ({per_size})"
-          + (f"; runs failed: {failed_cases}" if failed_cases else ''), None)
-
-
-def _other_targets(t: Targets) -> None:
-    discovery_rows = [row for row in (t.case(name) for name in ('paper-200', 'paper-100', 'paper-50')) if row]
-    if discovery_rows:
-        worst = max(float(row['discovery_s']) for row in discovery_rows)
-        t.add('discovery of the paper network (16 processes) < 5 s',
-              f"worst of {len(discovery_rows)} runs {worst:.1f} s "
-              f"({', '.join(format(row['discovery_s'], '.1f') for row in discovery_rows)})", worst < 5.0)
-    n60 = t.case('n60-200-hosts')
-    if n60:
-        t.add('discovery of 60 agents, nodes-per-process mode < 5 s', f"{n60['discovery_s']:.1f} s",
-              float(n60['discovery_s']) < 5.0)
-    robust = [row for row in t.results.get('robustness', []) if row['n'] == 40]
-    baseline = [row for row in t.results.get('robustness', []) if row['family'] == 'DP baseline']
-    if robust:
-        slowest = max(robust, key=lambda row: float(row['seconds']))
-        dp = (f"; baseline: the subset DP at n = 25 {max(float(r['seconds']) for r in baseline):.2f} s, "
-              'capped at n = 28' if baseline else '')
-        t.add('exact r-robustness, n = 40, every benchmark family, < 60 s',
-              f"{float(slowest['seconds']):.2f} s (slowest: {slowest['graph']}){dp}",
-              float(slowest['seconds']) < 60.0)
-    for row in t.results.get('simulator', []):
-        rate = float(row['agent_steps_per_s'])
-        t.add(f"simulator n = {row['n']}, k = {row['k']}: >= 10 M agent-steps/s", f'{rate / 1e6:.2f} M/s',
-              rate >= 1e7)
-    memory = t.case('paper-50')
-    if memory:
-        t.add('memory: resident per agent process; total of the paper network (16 processes)',
-              f"{memory['rss_per_agent_process_mib']:.0f} MiB per agent process; "
-              f"{memory['rss_total_mib']:.0f} MiB total", None)
-
-
-def targets_table(results: dict[str, list[Row]]) -> str:
-    """Every performance target with the measured figure beside it, met or not."""
-    table = Targets(results)
-    _paper_targets(table)
-    _large_network_targets(table)
-    _other_targets(table)
-    return '\n'.join(table.lines)
-
-
 #: name -> (measure, render the rows as a table, the command that measures it alone)
 BENCHMARKS: dict[str, tuple[Callable[[], list[Row]], Callable[[list[Row]], str], str]] = {
     'robustness': (lambda: run_json_lines('bench_robustness.py'), robustness_table,
@@ -259,7 +153,12 @@ BENCHMARKS: dict[str, tuple[Callable[[], list[Row]], Callable[[list[Row]], str],
               '.venv/bin/python bench/bench_dds_floor.py'),
     'network': (lambda: run_json_lines('bench_network.py'), network_table,
                 '.venv/bin/python bench/bench_network.py'),
+    'robustness-scan': (lambda: run_json_lines('bench_robustness.py', '--scan', timeout_s=3 * 3600),
+                        scan_table,
+                        '.venv/bin/python bench/bench_robustness.py --scan'),
 }
+#: What `make bench` runs; the scan takes tens of minutes and is its own target (`make bench-scan`).
+DEFAULT = ('robustness', 'simulator', 'floor', 'network')
 
 
 def replace_section(text: str, name: str, body: str) -> str:
@@ -275,11 +174,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--doc', type=Path, default=DOC,
                         help='Markdown file to rewrite (default docs/benchmarks.md)')
     args = parser.parse_args(argv)
-    text = args.doc.read_text(encoding='utf-8') if args.doc.exists() else '# Benchmarks\n'
     stamp = datetime.datetime.now(datetime.UTC).strftime('%Y-%m-%d %H:%M UTC')
     began = time.monotonic()
     results: dict[str, list[Row]] = {}
-    for name in args.only or list(BENCHMARKS):
+    sections: dict[str, str] = {}
+    for name in args.only or DEFAULT:
         measure, table, command = BENCHMARKS[name]
         print(f'bench: {name} ...', flush=True)
         rows = measure()
@@ -287,13 +186,20 @@ def main(argv: list[str] | None = None) -> int:
         via = f"`bench/run_benchmarks.py --only {' '.join(args.only)}`" if args.only else '`make bench`'
         body = f'Measured {stamp} with `{command}` (via {via}) on {machine()}.\n\n{table(rows)}'
         print(body, flush=True)
-        text = replace_section(text, name, body)
+        sections[name] = body
     if not args.only:
         # The targets table needs every benchmark of this run; a partial run leaves it alone.
         body = (f'Measured {stamp} by `make bench` (`bench/run_benchmarks.py`, all benchmarks in one run, '
                 f'{time.monotonic() - began:.0f} s) on {machine()}.\n\n{targets_table(results)}')
         print(body, flush=True)
-        text = replace_section(text, 'targets', body)
+        sections['targets'] = body
+        sections['targets2'] = (f'Measured {stamp} by `make bench` (the same run as the table above) on '
+                                f'{machine()}.\n\n{second_round_table(results)}')
+        print(sections['targets2'], flush=True)
+    # Read at the end, not the start: a run takes minutes and the file may be edited meanwhile.
+    text = args.doc.read_text(encoding='utf-8') if args.doc.exists() else '# Benchmarks\n'
+    for name, body in sections.items():
+        text = replace_section(text, name, body)
     args.doc.parent.mkdir(parents=True, exist_ok=True)
     args.doc.write_text(text, encoding='utf-8')
     if not args.only:
