@@ -307,18 +307,21 @@ def _coverage(scenario: Scenario | None, start: StartRecovery, span_s: tuple[flo
                     missing, tuple(reasons))
 
 
-def _judged(scenario: Scenario, grid_s: np.ndarray, normal_states: np.ndarray, normal: list[int],
-            record_end_s: float, start: StartRecovery) -> Verdict:
-    """:func:`ftrc_core.analysis.verdict` with the scenario's ``m(0)``, ``M(0)``, end and band; a normal
-    agent never recorded is a NaN column, so no sample is complete and the cross-check says so."""
-    ids = scenario.normal_ids
-    every = np.full((grid_s.size, len(ids)), np.nan)
-    every[:, [ids.index(a) for a in normal]] = normal_states
-    initial = scenario.initial_states[[i - 1 for i in ids]]
-    return verdict(grid_s, every, alpha=scenario.alpha, epsilon=scenario.epsilon,
-                   tolerance=scenario.tolerance, tolerance_s=scenario.dt_s, m0=float(initial.min()),
-                   M0=float(initial.max()), end_s=scenario.duration_s, record_end_s=record_end_s,
-                   start_source=start.source)
+def judge_agents(scenario: Scenario, grid_s: np.ndarray, states: np.ndarray, recorded: Sequence[int],
+                 agents: Sequence[int], *, record_end_s: float, start_source: str | None) -> Verdict:
+    """The verdict of ``agents`` (the normal ones, or a subset a caller treats as normal, such as the
+    chaos driver's non-faulty ones) from held states at ``grid_s`` [s], ``states[:, k]`` of agent
+    ``recorded[k]``; ``m(0)``, ``M(0)`` over ``agents``.  An agent never recorded is a NaN column (no
+    sample is complete, the cross-check says so) and weakens every ``held`` (:func:`_only_recorded`)."""
+    present = [a for a in agents if a in recorded]
+    every = np.full((grid_s.size, len(agents)), np.nan)
+    every[:, [list(agents).index(a) for a in present]] = states[:, [list(recorded).index(a) for a in present]]
+    initial = scenario.initial_states[[a - 1 for a in agents]]
+    judged = verdict(grid_s, every, alpha=scenario.alpha, epsilon=scenario.epsilon,
+                     tolerance=scenario.tolerance, tolerance_s=scenario.dt_s, m0=float(initial.min()),
+                     M0=float(initial.max()), end_s=scenario.duration_s, record_end_s=record_end_s,
+                     start_source=start_source)
+    return judged if len(present) == len(agents) else _only_recorded(judged, len(present), len(agents))
 
 
 def _only_recorded(judged: Verdict, recorded: int, expected: int) -> Verdict:
@@ -381,9 +384,8 @@ def judge_recorded(scenario: Scenario | None, series: Mapping[int, Series], *, s
     if scenario is None:
         return OfflineVerdict(scenario, tuple(found), tuple(normal), tuple(adversaries), grid_s, states,
                               tuple(recorded), v, start=start, coverage=coverage)
-    judged = _judged(scenario, grid_s, normal_states, normal, record_end_s, start)
-    if len(normal) < len(scenario.normal_ids):
-        judged = _only_recorded(judged, len(normal), len(scenario.normal_ids))
+    judged = judge_agents(scenario, grid_s, states, recorded, scenario.normal_ids, record_end_s=record_end_s,
+                          start_source=start.source)
     if judged.initial_check is not None and judged.initial_check.mismatch:
         found.append(f'V(0) cross-check: {judged.initial_check.reason}')
     figures = _rates(series, normal, (origin, end_ns))

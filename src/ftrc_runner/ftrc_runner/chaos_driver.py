@@ -24,8 +24,7 @@ from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass
 from pathlib import Path
 
-from ftrc_core.analysis import verdict
-from ftrc_core.offline import OfflineVerdict
+from ftrc_core.offline import OfflineVerdict, judge_agents
 from ftrc_core.scenario import Scenario
 
 from .chaos import (
@@ -233,15 +232,11 @@ def _wait_gone(out: Path, node_s: float, cleaner_s: float) -> tuple[list[int], l
 def _subset(recorded: OfflineVerdict, scenario: Scenario,
             agents: Sequence[int]) -> Mapping[str, object] | None:
     """The verdict (``as_dict``) of the bag's held states of ``agents`` alone (None: no trajectories)."""
-    judged, times, ids = recorded.verdict, recorded.times, list(recorded.agent_ids)
-    columns = [ids.index(a) for a in agents if a in ids]
-    if judged is None or not columns or not times.size:
+    judged, times = recorded.verdict, recorded.times
+    if judged is None or not set(agents) & set(recorded.agent_ids) or not times.size:
         return None
-    initial = scenario.initial_states[[a - 1 for a in agents]]
-    return verdict(times, recorded.states[:, columns], alpha=scenario.alpha, epsilon=scenario.epsilon,
-                   tolerance=scenario.tolerance, tolerance_s=scenario.dt_s, m0=float(initial.min()),
-                   M0=float(initial.max()), end_s=scenario.duration_s, record_end_s=float(times[-1]),
-                   start_source=judged.start_source).as_dict()
+    return judge_agents(scenario, times, recorded.states, recorded.agent_ids, agents,
+                        record_end_s=float(times[-1]), start_source=judged.start_source).as_dict()
 
 
 def _bag(bag: Path, python: str) -> tuple[int | None, dict[str, object] | None]:
