@@ -4,7 +4,10 @@ Parameters in (:func:`ftrc_ros.scenario_node.configure`), one core call
 per tick (:meth:`AgentBank.tick`: the Euler steps due, staleness, Algorithm
 1 and eq. (3)), messages out: ``g(x_i)`` (or ``x_i`` for ARC-P and linear)
 on ``/ftrc/agent_<i>/g``, ``x_i`` on ``/state`` and a JSON status on
-``/status`` for every agent of the bank.
+``/status`` for every agent of the bank; an agent host also publishes all
+its agents' ids and states in one ``std_msgs/Float64MultiArray`` per tick on
+``/ftrc/<host>/states`` (:func:`ftrc_core.topics.host_states_topic`), which
+the monitor of a run without a bag takes instead of every ``/state``.
 
 Paced (default): the node sleeps to its tick on the network's grid and
 takes the newest sample of each remote input from its hidden inbox.
@@ -14,6 +17,7 @@ timer and a callback per message.
 
 from __future__ import annotations
 
+import array
 import os
 import time
 from collections.abc import Callable, Sequence
@@ -22,9 +26,11 @@ from typing import Any
 
 import numpy as np
 from rclpy.node import Node
+from std_msgs.msg import MultiArrayDimension
 
 from ftrc_core import topics
 from ftrc_core.bank import AgentBank, ControlLaw, input_table
+from ftrc_core.observer import pack_states
 from ftrc_core.run_options import NodeIO, Role
 from ftrc_core.timing import TickSchedule, phase_ns
 from ftrc_core.views import AgentView
@@ -98,6 +104,20 @@ class BankNode(PacedNodeParts, Node):
                            for a in self.ids]
         self.statuses = [StatusPublisher(self, topics.status_topic(a)) for a in self.ids]
         self.msg = float64()
+        self.states_pub, self.states_msg = None, None
+        if self.role is Role.HOST:
+            self.states_pub, self.states_msg = self._states_publisher()
+
+    def _states_publisher(self) -> tuple[Any, Any]:
+        """The host's ``/states`` publisher and its message, the layout filled in once (2 rows x m agents)."""
+        array_class = message_class(topics.FLOAT64_MULTI_ARRAY)
+        m = len(self.ids)
+        msg = array_class()
+        msg.layout.dim = [MultiArrayDimension(label=topics.STATES_ROWS_LABEL, size=2, stride=2 * m),
+                          MultiArrayDimension(label=topics.STATES_COLUMNS_LABEL, size=m, stride=m)]
+        publisher = self.create_publisher(array_class, topics.host_states_topic(self.get_name()),
+                                          VALUE_PUBLISHER.rclpy())
+        return publisher, msg
 
     def _on_value(self, slot: int, msg: Any) -> None:
         """Callback mode: store the newest sample, nothing else."""
@@ -129,6 +149,10 @@ class BankNode(PacedNodeParts, Node):
         for publisher, value in zip(self.state_pubs, self.bank.x.tolist(), strict=True):
             msg.data = value
             publisher.publish(msg)
+        if self.states_pub is not None:
+            # array('d') is what the message's float64[] setter takes without a copy element by element.
+            self.states_msg.data = array.array('d', pack_states(self.ids, self.bank.x).tobytes())
+            self.states_pub.publish(self.states_msg)
 
     def _report(self, now: int) -> None:
         if not self.ready_reported and self.bank.ready:

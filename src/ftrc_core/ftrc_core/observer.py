@@ -28,6 +28,16 @@ Sample(t_s=0.0, high=4.0, low=0.0, v=4.0, known=2, excursion=0.0)
 (0.25, 0.9)
 >>> observer.verdict().consensus.state.value
 'held'
+
+An agent host also publishes all its agents' states in one array per tick
+(:func:`ftrc_core.topics.host_states_topic`); the monitor unpacks it
+(:func:`unpack_states`) and hears each agent's state from it
+(:meth:`Observer.hear_many`), with the array's reception time for all of
+them, as if each had come on its own ``/state``:
+
+>>> ids, states = unpack_states(pack_states([1, 2], np.array([0.5, 3.0])))
+>>> ids.tolist(), states.tolist()
+([1, 2], [0.5, 3.0])
 """
 
 from __future__ import annotations
@@ -134,6 +144,11 @@ class Observer:
         self._values[column] = value
         self._heard[column] = heard_ns
 
+    def hear_many(self, columns: np.ndarray, values: np.ndarray, heard_ns: int) -> None:
+        """:meth:`hear` for each ``(columns[k], values[k])``, all heard at ``heard_ns`` [ns]."""
+        self._values[columns] = values
+        self._heard[columns] = heard_ns
+
     def silent(self, now_ns: int) -> tuple[int, ...]:
         """The normal agents never heard or not heard within the staleness limit at ``now_ns``."""
         stale = fresh_inputs(self._values, self._heard, now_ns, self.stale_after_ns, self._fresh)
@@ -183,6 +198,36 @@ class Observer:
             known=known, expected_agents=len(self.normal_ids))
 
 
+def pack_states(ids: Sequence[int], states: np.ndarray) -> np.ndarray:
+    """The data of a host's ``/states``: 2 x m row-major, the agent ids then their states, flat.
+
+    Ids are small integers, exact as float64 (below 2**53).
+    """
+    packed = np.empty(2 * len(ids))
+    packed[:len(ids)] = ids
+    packed[len(ids):] = states
+    return packed
+
+
+def unpack_states(data: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The agent ids (int64) and states of a host's ``/states`` data (:func:`pack_states`).
+
+    Raises
+    ------
+    ValueError
+        ``data`` is not two rows of equal length, or a row 0 entry is not a
+        positive whole number (an id).
+    """
+    flat = np.asarray(data, dtype=np.float64).ravel()
+    if flat.size % 2:
+        raise ValueError(f'a /states array of {flat.size} values: not 2 rows (ids, states) of equal length')
+    half = flat.size // 2
+    ids = flat[:half]
+    if not (np.isfinite(ids).all() and (ids >= 1).all() and (ids == np.floor(ids)).all()):
+        raise ValueError(f'a /states array whose row 0 is not agent ids: {ids[:5].tolist()}...')
+    return ids.astype(np.int64), flat[half:]
+
+
 class _Record:
     """Samples (t [s], M, m, how many known) in preallocated columns; doubles when full."""
 
@@ -205,4 +250,4 @@ class _Record:
         return times, highs, lows, self._known[:self.size].copy()
 
 
-__all__ = ['START_SOURCE', 'Observer', 'Sample']
+__all__ = ['START_SOURCE', 'Observer', 'Sample', 'pack_states', 'unpack_states']

@@ -5,6 +5,8 @@ offline analysis agree on names through these functions.
 
 >>> g_topic(3), state_topic(3), edge_topic(13, 4)
 ('/ftrc/agent_3/g', '/ftrc/agent_3/state', '/ftrc/agent_13/g/to_4')
+>>> host_states_topic('agents_1_50')
+'/ftrc/agents_1_50/states'
 """
 
 from __future__ import annotations
@@ -23,6 +25,11 @@ MONITOR_TOPICS = (MONITOR_V_TOPIC, MONITOR_MAX_TOPIC, MONITOR_MIN_TOPIC, MONITOR
 FLOAT64 = 'std_msgs/msg/Float64'
 STRING = 'std_msgs/msg/String'
 HEADER = 'std_msgs/msg/Header'
+FLOAT64_MULTI_ARRAY = 'std_msgs/msg/Float64MultiArray'
+#: How a host's ``/states`` names its two rows (``layout.dim[0].label``): agent ids, then their states.
+STATES_ROWS_LABEL = 'id|state'
+#: ``layout.dim[1].label`` of a host's ``/states``: one column per hosted agent.
+STATES_COLUMNS_LABEL = 'agent'
 
 _AGENT_TOPIC = re.compile(r'^/ftrc/agent_(\d+)/(g|state|status)$')
 
@@ -40,6 +47,17 @@ def state_topic(agent: int) -> str:
 def status_topic(agent: int) -> str:
     """JSON status of a node: readiness, rate, counters (std_msgs/String)."""
     return f'{NAMESPACE}/agent_{agent}/status'
+
+
+def host_states_topic(host: str) -> str:
+    """Every state of an agent host's agents in one message, for observers (std_msgs/Float64MultiArray).
+
+    ``host`` is the host's node name (``agents_<first>_<last>``).  The array is
+    2 x m, row-major: row 0 the agent ids, row 1 their states ``x_i``, in bank
+    order (:func:`ftrc_core.observer.pack_states`), published once per tick
+    beside each agent's own ``/state``.
+    """
+    return f'{NAMESPACE}/{host}/states'
 
 
 def edge_topic(sender: int, recipient: int) -> str:

@@ -5,12 +5,15 @@ of its ticks (the control rate, at most 100 Hz) it takes every sample that
 arrived from its hidden inbox and gives
 
 * each normal agent's newest ``/state`` to :class:`ftrc_core.observer.Observer`,
-  whose sample it publishes on ``/ftrc/monitor/{v,max,min}``;
+  whose sample it publishes on ``/ftrc/monitor/{v,max,min}``; in a run of
+  agent hosts without a bag, each host's newest ``/states`` array instead
+  (one take per host, not per agent), unpacked into the same per-agent
+  samples (:func:`ftrc_core.observer.unpack_states`);
 * every message, as received, to :class:`ftrc_monitor.recorder.Recorder`
   (the rosbag2 bag; ``/ftrc/start`` goes to disk at once);
-* every 0.5 s, the publishers of the ROS graph to
-  :class:`ftrc_core.audit.GraphAudit` (intruders), and a status on
-  ``/ftrc/monitor/status``.
+* from every 0.5 s on, the publishers of the ROS graph to
+  :class:`ftrc_core.audit.GraphAudit` (intruders), topic by topic for at
+  most :data:`AUDIT_BUDGET_NS` a tick, and a status on ``/ftrc/monitor/status``.
 
 At start + ``duration_s`` it writes the observer's three-state verdict
 (:meth:`ftrc_core.analysis.Verdict.as_dict`) to ``summary_path`` and to its
@@ -31,15 +34,17 @@ import time
 from collections.abc import Callable
 from typing import Any
 
+import numpy as np
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message, serialize_message
 
 from ftrc_core import topics
 from ftrc_core.audit import Endpoint, GraphAudit
-from ftrc_core.observer import Observer, Sample
-from ftrc_core.run_options import Role, RunOptionError
+from ftrc_core.observer import Observer, Sample, unpack_states
+from ftrc_core.run_options import Role, RunOptionError, RunOptions
+from ftrc_core.scenario import Scenario
 from ftrc_core.timing import next_tick_ns, stamp_ns
-from ftrc_core.views import MonitorView, monitor_view
+from ftrc_core.views import MonitorView, monitor_view, network_nodes, node_name
 from ftrc_ros.errors import RecorderError
 from ftrc_ros.node import Lifetime, StatusPublisher, spin_nodes
 from ftrc_ros.paced import create_inbox, take
@@ -53,6 +58,10 @@ from .recorder import Recorder
 STATUS_PERIOD_NS = 500_000_000
 #: Topics a status lists as not heard yet, at most.
 MISSING_SHOWN = 20
+#: The graph audit's time per tick at most [ns]: asking the graph for one topic's publishers costs time
+#: in proportion to all the publishers of the domain, so with thousands of topics a whole audit takes
+#: seconds; done in slices it leaves the ticks on time and sweeps the graph in several of them.
+AUDIT_BUDGET_NS = 2_000_000
 
 
 def decode_float64(data: bytes) -> float:
@@ -69,6 +78,35 @@ def _recorder(view: MonitorView) -> Recorder | None:
                         scenario_yaml=view.scenario_yaml)
     except RecorderError as err:
         raise RunOptionError(f'parameter bag_path: {err}') from None
+
+
+def host_groups(scenario: Scenario, options: RunOptions) -> tuple[tuple[str, tuple[int, ...]], ...]:
+    """The run's agent hosts: (node name, hosted agents) of each, in id order; none without hosts."""
+    return tuple((node_name(node), node.agents) for node in network_nodes(scenario, options)
+                 if node.role is Role.HOST)
+
+
+class HostStates:
+    """One host's ``/states`` subscription and where its agents go in the observer's columns."""
+
+    def __init__(self, topic: str, agents: tuple[int, ...], column: dict[str, int],
+                 subscription: Any) -> None:
+        self.topic, self.subscription = topic, subscription
+        self.ids = np.array(agents, dtype=np.int64)
+        self.columns = np.array([column[topics.state_topic(a)] for a in agents], dtype=np.int64)
+        self.rejected = 0
+
+    def hear(self, observer: Observer, data: Any, heard_ns: int) -> bool:
+        """Give ``observer`` the array's states; False (nothing heard) if its ids are not this host's."""
+        try:
+            ids, states = unpack_states(np.frombuffer(data, dtype=np.float64))
+        except ValueError:
+            ids, states = np.empty(0, dtype=np.int64), np.empty(0)
+        if not np.array_equal(ids, self.ids):
+            self.rejected += 1
+            return False
+        observer.hear_many(self.columns, states, heard_ns)
+        return True
 
 
 class MonitorNode(Node):
@@ -91,19 +129,15 @@ class MonitorNode(Node):
         self.executor_kind = setup.options.executor.value
         self.summary_path = setup.options.summary_path
         self.observer = Observer.from_view(view, stale_after_s=setup.options.stale_after_s)
-        self.audit = GraphAudit(view.expected_publishers)
         self.recorder = _recorder(view)
         self.lifetime = Lifetime.of(view.duration_s, setup.options.end_grace_s, getppid)
         self.inbox = create_inbox(self)
-        column = {topic: k for k, topic in enumerate(view.state_topics)}
-        # With a bag: every topic of the run, every sample.  Without: the newest state of each normal agent.
-        watched = (view.record_topics if self.recorder is not None
-                   else (*view.state_topics, topics.START_TOPIC))
-        qos = RECORD if self.recorder is not None else VALUE_SUBSCRIBER
-        self.subs = [(topic, column.get(topic), self.inbox.create_subscription(
-            topic_class(topic), topic, _ignore, (START if topic == topics.START_TOPIC else qos).rclpy(),
-            raw=True))
-            for topic in watched]
+        hosts = host_groups(setup.scenario, setup.options)
+        self.audit = GraphAudit({**view.expected_publishers,
+                                 **{topics.host_states_topic(name): (name,) for name, _ in hosts}})
+        self.audit_queue: list[str] = []
+        self.next_audit_ns = 0
+        self._subscribe(view, hosts if self.recorder is None else ())
         self.heard_topics: set[str] = set()
         self.float64, self.string = message_class(topics.FLOAT64), message_class(topics.STRING)
         self.sample_pubs = [(topic, self.create_publisher(self.float64, topic, STATUS.rclpy())) for topic in
@@ -115,6 +149,22 @@ class MonitorNode(Node):
         self.period_ns = round(1e9 / view.sample_rate_hz)
         self.next_tick_ns = next_tick_ns(time.time_ns(), 0, self.period_ns)
         self.next_status_ns = 0
+
+    def _subscribe(self, view: MonitorView, hosts: tuple[tuple[str, tuple[int, ...]], ...]) -> None:
+        """With a bag: every topic of the run, every sample.  Without: the newest state of each normal
+        agent, from its host's ``/states`` when it has one (``hosts``), else from its ``/state``."""
+        column = {topic: k for k, topic in enumerate(view.state_topics)}
+        hosted = {topics.state_topic(a) for _, agents in hosts for a in agents}
+        watched = (view.record_topics if self.recorder is not None
+                   else (*(t for t in view.state_topics if t not in hosted), topics.START_TOPIC))
+        qos = RECORD if self.recorder is not None else VALUE_SUBSCRIBER
+        self.subs = [(topic, column.get(topic), self.inbox.create_subscription(
+            topic_class(topic), topic, _ignore, (START if topic == topics.START_TOPIC else qos).rclpy(),
+            raw=True))
+            for topic in watched]
+        self.host_states = [HostStates(topic, agents, column, self.inbox.create_subscription(
+            topic_class(topic), topic, _ignore, VALUE_SUBSCRIBER.rclpy()))
+            for topic, agents in ((topics.host_states_topic(name), agents) for name, agents in hosts)]
 
     def next_wakeup_ns(self) -> int:
         """When the paced loop must call :meth:`wake` next [ns, system clock]."""
@@ -135,10 +185,10 @@ class MonitorNode(Node):
             self.finish(now)
         if self.recorder is not None:
             self.recorder.service(now)
+        if not self.finished and (self.audit_queue or now >= self.next_audit_ns):
+            self._audit(now)
         if now >= self.next_status_ns:
             self.next_status_ns = now + STATUS_PERIOD_NS
-            if not self.finished:
-                self._audit(now)
             self.publish_status(now)
 
     def _take(self, now: int) -> None:
@@ -156,6 +206,11 @@ class MonitorNode(Node):
                     self.observer.hear(column, decode_float64(data), stamp)
                 if recorder is None:
                     break  # KEEP_LAST 1: the newest sample only
+        for host in self.host_states:
+            if (taken := take(host.subscription)) is not None:
+                msg, info = taken
+                if host.hear(self.observer, msg.data, info.get('received_timestamp') or now):
+                    self.heard_topics.add(host.topic)
 
     def _on_start(self, data: bytes) -> None:
         header = deserialize_message(data, message_class(topics.HEADER))
@@ -178,10 +233,20 @@ class MonitorNode(Node):
             self.recorder.write(topic, now, serialize_message(msg))
 
     def _audit(self, now: int) -> None:
-        names = [name for name, _types in self.get_topic_names_and_types()]
-        snapshot = [Endpoint(topic, info.node_name, info.node_namespace, bytes(info.endpoint_gid))
-                    for topic in self.audit.topics_to_check(names)
-                    for info in self.get_publishers_info_by_topic(topic)]
+        """Audit the next topics of the sweep for :data:`AUDIT_BUDGET_NS` (at least one); a new sweep
+        begins :data:`STATUS_PERIOD_NS` after the previous one began."""
+        if not self.audit_queue:
+            names = [name for name, _types in self.get_topic_names_and_types()]
+            self.audit_queue = self.audit.topics_to_check(names)[::-1]
+            self.next_audit_ns = now + STATUS_PERIOD_NS
+        deadline = time.perf_counter_ns() + AUDIT_BUDGET_NS
+        snapshot: list[Endpoint] = []
+        checked = 0
+        while self.audit_queue and (not checked or time.perf_counter_ns() < deadline):
+            topic = self.audit_queue.pop()
+            checked += 1
+            snapshot.extend(Endpoint(topic, info.node_name, info.node_namespace, bytes(info.endpoint_gid))
+                            for info in self.get_publishers_info_by_topic(topic))
         for intruder in self.audit.check(snapshot, now_ns=now, start_ns=self.observer.start_ns):
             allowed = self.view.expected_publishers.get(intruder.topic, ())
             self.get_logger().warning(f'intruder: {intruder.node} publishes on {intruder.topic}, which the '
@@ -195,7 +260,7 @@ class MonitorNode(Node):
             **observer.verdict().as_dict(), 'samples': observer.samples, 'm0_scenario': observer.m0,
             'M0_scenario': observer.M0, 'silent_at_end': list(observer.silent(now)),
             'intruders': [i.as_dict() for i in self.audit.intruders],
-            'bag': None if self.recorder is None else str(self.recorder.path)}
+            'bag': None if self.recorder is None else str(self.recorder.path), **self._sources()}
         if not observer.samples:
             verdict['error'] = 'no state of any normal agent was received after the start'
         self.verdict = verdict
@@ -213,7 +278,8 @@ class MonitorNode(Node):
 
     def publish_status(self, now: int) -> None:
         """V, t, the live checks, readiness, silence, intruders, the bag; the verdict once finished."""
-        missing = sorted({topic for topic, _, _ in self.subs} - self.heard_topics - {topics.START_TOPIC})
+        watched = {topic for topic, _, _ in self.subs} | {host.topic for host in self.host_states}
+        missing = sorted(watched - self.heard_topics - {topics.START_TOPIC})
         latest = self.observer.latest
         recorder = self.recorder
         line = self.status.publish(
@@ -223,9 +289,16 @@ class MonitorNode(Node):
             consensus_since=self.observer.consensus_since_s,
             largest_violation=self.observer.largest_excursion,
             intruders=[i.as_dict() for i in self.audit.intruders],
-            recorded=0 if recorder is None else recorder.messages, verdict=self.verdict,
+            recorded=0 if recorder is None else recorder.messages, verdict=self.verdict, **self._sources(),
             error=None if recorder is None else recorder.error)
         self._record(topics.MONITOR_STATUS_TOPIC, now, self.string(data=line))
+
+    def _sources(self) -> dict[str, object]:
+        """Where the states came from: ``observed_from`` (the topics taken: ``host_states``, one
+        ``/states`` array per host, or ``agent_states``, a ``/state`` per agent) and how many
+        ``/states`` arrays were refused for ids that are not their host's."""
+        return {'observed_from': 'host_states' if self.host_states else 'agent_states',
+                'states_rejected': sum(host.rejected for host in self.host_states)}
 
     def close(self) -> None:
         """An interrupted monitor still judges what it saw; then the bag is closed and the inbox destroyed."""

@@ -4,9 +4,11 @@
 role               reliability   depth  durability       why
 =================  ============  =====  ===============  ==========================================
 value publisher    RELIABLE      10     VOLATILE         a recorder asking for reliability gets
-                                                         every ``/g``, ``/g/to_<j>``, ``/state``
-value subscriber   BEST_EFFORT   1      VOLATILE         a control loop wants the latest value,
-                                                         never a queue, never a retransmission
+                                                         every ``/g``, ``/g/to_<j>``, ``/state``,
+                                                         a host's ``/states``
+value subscriber   BEST_EFFORT   1      VOLATILE         a control loop (or the monitor, without
+                                                         a bag) wants the latest value, never a
+                                                         queue, never a retransmission
 start              RELIABLE      1      TRANSIENT_LOCAL  ``/ftrc/start`` is latched: a node that
                                                          joins late still learns the start time
 status             RELIABLE      10     VOLATILE         ``*/status`` and ``/ftrc/monitor/*``
@@ -18,7 +20,7 @@ History is KEEP_LAST everywhere.  Any subscriber with the ROS default QoS
 
 >>> START.depth, START.latched, publisher_qos('/ftrc/start') is START
 (1, True, True)
->>> publisher_qos('/ftrc/agent_3/status').name, publisher_qos('/ftrc/agent_3/g').name
+>>> publisher_qos('/ftrc/agent_3/status').name, publisher_qos('/ftrc/agents_1_50/states').name
 ('status', 'value publisher')
 """
 
