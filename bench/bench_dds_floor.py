@@ -23,6 +23,8 @@ import sys
 import time
 from pathlib import Path
 
+from floor_network import add_network_arguments, network_floor
+
 REPO = Path(__file__).resolve().parents[1]
 
 CHILD = r'''
@@ -91,14 +93,8 @@ os._exit(0)
 '''
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument('--processes', type=int, default=13, help='processes (default 13)')
-    parser.add_argument('--in-degree', type=int, default=11, help='topics each takes from (default 11)')
-    parser.add_argument('--rate', type=float, default=200.0, help='ticks per second [Hz] (default 200)')
-    parser.add_argument('--seconds', type=float, default=5.0, help='measured window [s] (default 5)')
-    parser.add_argument('--domain-id', type=int, default=90, help='ROS_DOMAIN_ID (default 90)')
-    args = parser.parse_args(argv)
+def agents_floor(args: argparse.Namespace) -> dict[str, object]:
+    """The first floor (``--traffic agents``): 13 bare processes, one topic each, 11 takes per tick."""
     env = dict(os.environ, ROS_DOMAIN_ID=str(args.domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE='SYSTEM_DEFAULT',
                FASTRTPS_DEFAULT_PROFILES_FILE=os.environ.get("FLOOR_PROFILE",
                                                              str(REPO / "config" / "fastdds_localhost.xml")))
@@ -123,7 +119,7 @@ def main(argv: list[str] | None = None) -> int:
     clean_stale_fastdds_segments()  # the children end with os._exit, as the runner's nodes may
     latencies = sorted(v for r in results for v in r['latencies'])
     cpus = [r['cpu'] for r in results]
-    print(json.dumps({
+    return {
         'benchmark': 'dds_floor', 'processes': args.processes, 'in_degree': args.in_degree,
         'rate_hz': args.rate,
         'cpu_cores_total': sum(cpus), 'cpu_cores_per_process': sum(cpus) / len(cpus),
@@ -135,8 +131,38 @@ def main(argv: list[str] | None = None) -> int:
         'hop_p50_ms': latencies[len(latencies) // 2] / 1e6 if latencies else None,
         'hop_p99_ms': latencies[int(0.99 * (len(latencies) - 1))] / 1e6 if latencies else None,
         'samples': len(latencies),
-    }))
-    return 0
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument('--traffic', choices=('agents', 'network', 'all'), default='agents',
+                        help='agents (default): the first floor; network: the network\'s own traffic '
+                             'against the real network, interleaved; all: both')
+    parser.add_argument('--processes', type=int, default=13, help='agents floor: processes (default 13)')
+    parser.add_argument('--in-degree', type=int, default=11,
+                        help='agents floor: topics each takes from (default 11)')
+    parser.add_argument('--rate', type=float, default=200.0, help='ticks per second [Hz] (default 200)')
+    parser.add_argument('--seconds', type=float, default=5.0,
+                        help='agents floor: measured window [s] (default 5)')
+    parser.add_argument('--domain-id', type=int, default=90,
+                        help='ROS_DOMAIN_ID (default 90; the network mode uses it and the next 2 x runs)')
+    add_network_arguments(parser)
+    args = parser.parse_args(argv)
+    if args.runs < 1 or args.window <= 0 or args.settle < 0:
+        parser.error('--runs must be >= 1, --window > 0 and --settle >= 0')
+    if args.traffic == 'agents':
+        print(json.dumps(agents_floor(args)))
+        return 0
+    old = agents_floor(args) if args.traffic == 'all' else None
+    if old is not None:
+        print(f"agents floor: {old['cpu_cores_total']:.2f} cores in {old['processes']} processes", flush=True)
+    row = network_floor(args)
+    if old is not None:
+        row['agents_floor'] = old
+    print(json.dumps(row))
+    return 0 if 'error' not in row else 1
 
 
 if __name__ == '__main__':
