@@ -9,6 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from ftrc_core import compiled
 from ftrc_core.kernels import BLOCK_COLUMNS, apply_network, plan_for
 from ftrc_core.networks import MAX_SELECT, MAX_WIDTH, selection_network, sorting_network
 from ftrc_core.protocol import (
@@ -395,6 +396,12 @@ def check_against_the_contract(protocol, columns, f, *, copies=None):
     dropped = np.zeros(wide_own.size, dtype=np.int64)
     gathered = control_inputs_gathered(protocol, wide_own, vector, table, f, 3.0, dropped=dropped)
     assert bits(gathered) == bits(expected * copies)
+    assert dropped.tolist() == non_finite * copies
+    # The compiled path (ftrc_core.compiled) on the same gather: the same bits and counts.
+    dropped = np.zeros(wide_own.size, dtype=np.int64)
+    fast = control_inputs_gathered(protocol, wide_own, vector, table, f, 3.0, dropped=dropped,
+                                   compiled=compiled.load())
+    assert bits(fast) == bits(expected * copies)
     assert dropped.tolist() == non_finite * copies
 
 

@@ -48,8 +48,9 @@ from typing import TYPE_CHECKING, Self
 
 import numpy as np
 
+from .compiled import choose, kernel_name
 from .gfunctions import GFunction
-from .protocol import Protocol, control_inputs
+from .protocol import GatherTable, Protocol, control_inputs_gathered
 from .timing import StepClock
 
 if TYPE_CHECKING:
@@ -197,17 +198,6 @@ class AgentStatus:
                 'dropped_non_finite': self.dropped_non_finite, 'stale_values': self.stale_values}
 
 
-@dataclass(frozen=True, slots=True)
-class _Chunk:
-    """Agents ``lo:hi`` with their own contiguous table and buffers (strided views sort slower)."""
-
-    lo: int
-    hi: int
-    table: np.ndarray
-    received: np.ndarray
-    scratch: np.ndarray
-
-
 class AgentBank:
     """m >= 1 agents with one clock: ``tick`` = integrate the steps due, then compute the new inputs.
 
@@ -258,10 +248,11 @@ class AgentBank:
         self.updates = 0
         self.clock: StepClock | None = None
         self.start_ns: int | None = None
-        d, bounds = self._table.shape[0], np.linspace(0, m, max(1, min(workers, m)) + 1).astype(int)
-        self._chunks = [_Chunk(int(lo), int(hi), np.ascontiguousarray(self._table[:, lo:hi]),
-                               np.empty((d, hi - lo)), np.empty((d, hi - lo)))
+        # Agents lo:hi of each thread, with their own contiguous, checked gather table (views are slower).
+        bounds = np.linspace(0, m, max(1, min(workers, m)) + 1).astype(int)
+        self._chunks = [(int(lo), int(hi), GatherTable(self._table[:, lo:hi], remote_inputs + m + 1))
                         for lo, hi in itertools.pairwise(bounds) if hi > lo]
+        self._kernel = choose(m, self._table.shape[0])
         self._pool = ThreadPoolExecutor(len(self._chunks) - 1) if len(self._chunks) > 1 else None
 
     def _check(self, m: int, table: np.ndarray, remote_inputs: int) -> None:
@@ -290,6 +281,11 @@ class AgentBank:
     def wire(self) -> np.ndarray:
         """What each agent sends now, :meth:`ControlLaw.wire` of ``x`` (read-only view)."""
         return _read_only(self._wire)
+
+    @property
+    def kernel(self) -> str:
+        """``'compiled'`` or ``'numpy'``: the input kernel's path (:func:`ftrc_core.compiled.choose`)."""
+        return kernel_name(self._kernel)
 
     @property
     def finished(self) -> bool:
@@ -335,10 +331,10 @@ class AgentBank:
             self._stale += self._stale_flags[self._table].sum(axis=0)
         if self._pool is None:
             for chunk in self._chunks:
-                self._compute(chunk)
+                self._compute(*chunk)
         else:
-            futures = [self._pool.submit(self._compute, chunk) for chunk in self._chunks[1:]]
-            self._compute(self._chunks[0])
+            futures = [self._pool.submit(self._compute, *chunk) for chunk in self._chunks[1:]]
+            self._compute(*self._chunks[0])
             for future in futures:
                 future.result()
         self.updates += 1
@@ -349,11 +345,10 @@ class AgentBank:
         self.advance(now_ns)
         return self.update(now_ns)
 
-    def _compute(self, chunk: _Chunk) -> None:
-        np.take(self._inputs, chunk.table, out=chunk.received)
-        control_inputs(self.law.protocol, self._wire[chunk.lo:chunk.hi], chunk.received, self.law.f,
-                       self.law.alpha, scratch=chunk.scratch, out=self._u[chunk.lo:chunk.hi],
-                       dropped=self._non_finite[chunk.lo:chunk.hi], deadband=self.law.deadband)
+    def _compute(self, lo: int, hi: int, table: GatherTable) -> None:
+        control_inputs_gathered(self.law.protocol, self._wire[lo:hi], self._inputs, table, self.law.f,
+                                self.law.alpha, out=self._u[lo:hi], dropped=self._non_finite[lo:hi],
+                                deadband=self.law.deadband, compiled=self._kernel)
 
     def status(self, now_ns: int) -> tuple[AgentStatus, ...]:
         """Every agent's :class:`AgentStatus` at ``now_ns``."""

@@ -50,6 +50,19 @@ can overflow; if they all have one sign (or are 0), every partial sum in
 any order has that sign or is 0, and is 0 only if all are, so ``t`` and
 ``s`` agree in sign anyway.  Every other column (exact cancellations,
 all-equal neighbourhoods, huge values) goes to the reference path.
+
+Compiled path (:mod:`ftrc_core.compiled`, ``_sums.c``; banks of many
+agents).  Per column, the reference path's operations in C: the gather,
+the differences, rule (a) (a non-finite received value becomes 0 and is
+counted, an overflowed difference is clamped to ``+-DBL_MAX``), rule (c),
+the sorting network of the sorted path as vector ``min``/``max`` over
+columns, the same clamps of the trimmed rows and the sequential addition of
+the rows in order.  After rule (a) every value is finite, so the network
+orders them as ``numpy.sort`` does up to the signs of zeros, and the sum
+is the reference's up to the sign of a zero result (the argument of the
+sorted path), which rule (e) removes; a dead zone compares ``|s|``, the
+same for both zeros.  The C is compiled without ``-ffast-math`` and without
+contraction, so every operation is the IEEE one written.
 """
 
 from __future__ import annotations

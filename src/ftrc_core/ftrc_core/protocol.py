@@ -62,11 +62,16 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import Enum
+from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .compiled import FTRC_INPUTS, SUM_INPUTS
 from .kernels import BLOCK_COLUMNS, DBL_MAX, NETWORK_MIN_COLUMNS, GatherTable, column_sums, gathered_sums
-from .networks import batcher_network
+from .networks import batcher_network, sorting_network
+
+if TYPE_CHECKING:
+    from .compiled import CompiledSums
 
 
 class Protocol(str, Enum):
@@ -224,13 +229,16 @@ def control_inputs(
 
 def control_inputs_gathered(protocol: Protocol, own: np.ndarray, values: np.ndarray, table: GatherTable,
                             f: int, alpha: float, *, out: np.ndarray | None = None,
-                            dropped: np.ndarray | None = None, deadband: float = 0.0) -> np.ndarray:
+                            dropped: np.ndarray | None = None, deadband: float = 0.0,
+                            compiled: CompiledSums | None = None) -> np.ndarray:
     """:func:`control_inputs` with ``received = values[table.indices]``, bit for bit, gathered in blocks.
 
     A bank keeps every agent's inputs in one vector and a checked
     :class:`~ftrc_core.kernels.GatherTable` of the entries each agent
     reads; gathering one cache-sized block at a time spares writing the
-    whole ``(d, m)`` received array and reading it back.
+    whole ``(d, m)`` received array and reading it back.  ``compiled``
+    (:func:`ftrc_core.compiled.choose`): the compiled path of
+    :mod:`ftrc_core.kernels` computes the sums, with the same bits.
 
     >>> table = GatherTable(np.array([[1, 0], [2, 2]]), 3)
     >>> values = np.array([0.0, 1.0, np.nan])
@@ -244,6 +252,11 @@ def control_inputs_gathered(protocol: Protocol, own: np.ndarray, values: np.ndar
                          f'{(width, m)}')
     total = np.empty(m, dtype=np.float64) if out is None else out
     cut = min(f, width) if protocol is not Protocol.LINEAR else 0
+    if compiled is not None and width <= compiled.max_rows:
+        mode = FTRC_INPUTS if protocol is Protocol.FTRC else SUM_INPUTS
+        compiled.sums(values, table.indices, own, cut, sorting_network(width), total, dropped, mode=mode,
+                      alpha=alpha, deadband=deadband)
+        return total
     gathered_sums(values, table, own, cut, sign_only=_sign_only(protocol, deadband), total=total,
                   dropped=dropped)
     return _inputs_from_sums(protocol, total, alpha, deadband)
