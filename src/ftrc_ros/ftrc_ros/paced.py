@@ -118,7 +118,10 @@ def take_latest(subscription: Subscription) -> tuple[float, int, int] | None:
     difference is the one-hop latency.  A middleware that fills neither gets
     the time of the take for both.
     """
-    taken = take(subscription)
+    # take()'s body, inlined: this runs for every in-edge at every tick, the hottest Python of a node.
+    handle = subscription.handle
+    with handle:
+        taken = handle.take_message(subscription.msg_type, subscription.raw)
     if taken is None:
         return None
     msg, info = taken
@@ -140,6 +143,7 @@ def spin_paced(nodes: Sequence[PacedNode], executor: Executor, context: Context)
         Why a node must end, or None when ``context`` was shut down.
     """
     next_service = 0
+    single = len(nodes) == 1  # a node per process: no generator per tick
     while context.ok():
         now = time.time_ns()
         if now >= next_service:
@@ -150,7 +154,7 @@ def spin_paced(nodes: Sequence[PacedNode], executor: Executor, context: Context)
                 if reason is not None:
                     return reason
             now = time.time_ns()
-        due = min(node.next_wakeup_ns() for node in nodes)
+        due = nodes[0].next_wakeup_ns() if single else min(node.next_wakeup_ns() for node in nodes)
         delay = min(due, next_service) - now
         if delay > 0:
             time.sleep(delay / 1e9)
