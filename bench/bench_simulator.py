@@ -15,7 +15,9 @@ from other processes on the machine hits all of them alike; each run prints
 its wall time, its CPU time per step (less sensitive to load: CPU time the
 process used, divided by the steps) and the 1-minute load average after it.
 Human-readable lines first, then one JSON object (the line starting with
-``{``) with the best (shortest) runs.
+``{``) with the best (shortest) runs; its ``kernel`` is the input kernel's
+path the simulator took (``compiled`` or ``numpy``, :mod:`ftrc_core.compiled`;
+``FTRC_KERNEL=numpy`` measures the numpy path).
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from ftrc_core.compiled import choose, kernel_name
 from ftrc_core.gfunctions import make_g
 from ftrc_core.scenario import Scenario, parse_scenario
 from ftrc_core.simulator import default_workers, simulate
@@ -113,6 +116,7 @@ def main(argv: list[str] | None = None) -> int:
     scenario = bench_scenario(args.n, args.k, args.steps)
     setup_s = time.perf_counter() - started
     workers = default_workers(len(scenario.normal_ids))
+    kernel = kernel_name(choose(len(scenario.normal_ids), args.k))  # what the simulator's bank takes
     cases: list[tuple[str, Callable[[], object], int]] = [
         ('plain gather-sort, 1 thread', plain_gather_sort(args.n, args.k, args.steps, 1), args.steps),
         ('plain gather-sort, 2 threads', plain_gather_sort(args.n, args.k, args.steps, 2), args.steps),
@@ -122,19 +126,20 @@ def main(argv: list[str] | None = None) -> int:
     runs = [timed(label, run, steps) for _ in range(args.repeats) for label, run, steps in cases]
     best = [min((r for r in runs if r.label == label), key=lambda r: r.seconds) for label, _, _ in cases]
     report(runs, best, normal=len(scenario.normal_ids), n=args.n, k=args.k, steps=args.steps, workers=workers,
-           setup_s=setup_s)
+           setup_s=setup_s, kernel=kernel)
     return 0
 
 
 def report(runs: list[Run], best: list[Run], *, normal: int, n: int, k: int, steps: int, workers: int,
-           setup_s: float) -> None:
+           setup_s: float, kernel: str) -> None:
     """The runs in the order made, the best of each with the ratios, then the JSON object."""
     one, two, sim, fixed = best
     rate, plain1, plain2 = normal * steps / sim.seconds, n * steps / one.seconds, n * steps / two.seconds
     # The simulator without its fixed cost (the bank built in simulate): steps only.
     stepping = normal * steps / max(sim.seconds - fixed.seconds, 1e-9)
     stepping_cpu_ms = (sim.cpu_seconds - fixed.cpu_seconds) / steps * 1e3
-    print(f'{os.cpu_count()} cores; n = {n}, k = {k}, {steps} steps; runs in the order made:')
+    print(f'{os.cpu_count()} cores; n = {n}, k = {k}, {steps} steps, {kernel} kernel; runs in the order '
+          'made:')
     for r in runs:
         cpu = f'CPU {r.cpu_ms_per_step:7.2f} ms/step' if r.steps else f'CPU {r.cpu_seconds:7.3f} s      '
         print(f'  {r.label:30s} {r.seconds:7.3f} s  {cpu}  load {r.load_1min:5.2f}')
@@ -142,7 +147,7 @@ def report(runs: list[Run], best: list[Run], *, normal: int, n: int, k: int, ste
           f'{stepping_cpu_ms:.2f} ms CPU per step without its set-up); plain gather-sort '
           f'{plain1 / 1e6:.2f} M/s on 1 thread (x{rate / plain1:.2f}), {plain2 / 1e6:.2f} M/s on 2 '
           f'(x{rate / plain2:.2f})')
-    json.dump({'benchmark': 'simulator', 'n': n, 'k': k, 'steps': steps, 'workers': workers,
+    json.dump({'benchmark': 'simulator', 'n': n, 'k': k, 'steps': steps, 'workers': workers, 'kernel': kernel,
                'seconds': sim.seconds, 'setup_seconds': setup_s, 'fixed_seconds': fixed.seconds,
                'agent_steps_per_s': rate, 'stepping_agent_steps_per_s': stepping,
                'cpu_ms_per_step': sim.cpu_ms_per_step, 'stepping_cpu_ms_per_step': stepping_cpu_ms,
