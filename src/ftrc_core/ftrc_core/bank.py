@@ -41,7 +41,7 @@ array([0.1, 0.9])
 from __future__ import annotations
 
 import itertools
-from collections.abc import Hashable, Mapping, Sequence
+from collections.abc import Callable, Hashable, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Self
@@ -226,7 +226,7 @@ class AgentBank:
                  law: ControlLaw, *, dt_s: float, table: np.ndarray, remote_inputs: int,
                  stale_after_ns: int | None, workers: int = 1) -> None:
         m = len(agent_ids)
-        self.ids = tuple(int(a) for a in agent_ids)
+        self.ids = tuple(map(int, agent_ids))
         self.law = law
         self.dt_s = float(dt_s)
         self.stale_after_ns = stale_after_ns
@@ -315,10 +315,13 @@ class AgentBank:
         if clock is None or clock.finished:
             return 0
         steps = clock.advance(now_ns)
-        if steps:
-            euler_step(self._x, self._u, self.dt_s, steps, self._delta)
-            np.copyto(self._wire, self.law.wire(self._x))
+        if steps:  # elementwise, so each thread integrates its own chunk
+            self._each_chunk(lambda lo, hi, _: self._integrate(lo, hi, steps))
         return steps
+
+    def _integrate(self, lo: int, hi: int, steps: int) -> None:
+        euler_step(self._x[lo:hi], self._u[lo:hi], self.dt_s, steps, self._delta[lo:hi])
+        np.copyto(self._wire[lo:hi], self.law.wire(self._x[lo:hi]))
 
     def update(self, now_ns: int) -> np.ndarray:
         """New inputs from the fresh remote inputs and this tick's wire values (in the experiment only)."""
@@ -329,16 +332,16 @@ class AgentBank:
         if stale is not None:
             self._stale_flags[:self._r] = stale
             self._stale += self._stale_flags[self._table].sum(axis=0)
-        if self._pool is None:
-            for chunk in self._chunks:
-                self._compute(*chunk)
-        else:
-            futures = [self._pool.submit(self._compute, *chunk) for chunk in self._chunks[1:]]
-            self._compute(*self._chunks[0])
-            for future in futures:
-                future.result()
+        self._each_chunk(self._compute)
         self.updates += 1
         return self.wire
+
+    def _each_chunk(self, work: Callable[[int, int, GatherTable], None]) -> None:
+        """``work(lo, hi, table)`` on every chunk: the first in this thread, the others in the pool."""
+        futures = [self._pool.submit(work, *chunk) for chunk in self._chunks[1:]] if self._pool else []
+        work(*self._chunks[0])
+        for future in futures:
+            future.result()
 
     def tick(self, now_ns: int) -> np.ndarray:
         """:meth:`advance` then :meth:`update`; returns what goes on the wire now."""

@@ -20,6 +20,7 @@ do not change by a bit.
 
 from __future__ import annotations
 
+import itertools
 import os
 from dataclasses import dataclass
 
@@ -71,12 +72,13 @@ def in_neighbour_index(graph: Digraph, agents: tuple[int, ...]) -> np.ndarray:
     Missing entries point at index ``n``, a slot that always holds NaN.
     """
     rows = [graph.in_of(i) for i in agents]
-    degrees = np.fromiter((len(row) for row in rows), dtype=np.intp, count=len(rows))
+    degrees = np.fromiter(map(len, rows), dtype=np.intp, count=len(rows))
     d_max = int(degrees.max()) if len(rows) else 0
     table = np.full((d_max, len(agents)), graph.n, dtype=np.intp)
     if len(rows) and (degrees == d_max).all():
-        # Regular in-degree (circulants, complete graphs): one array copy, no Python per agent.
-        table[:] = np.asarray(rows, dtype=np.intp).reshape(len(rows), d_max).T - 1
+        # Regular in-degree (circulants, complete graphs): one flat read, no Python per agent.
+        flat = np.fromiter(itertools.chain.from_iterable(rows), dtype=np.intp, count=len(rows) * d_max)
+        table[:] = flat.reshape(len(rows), d_max).T - 1
         return table
     for column, row in enumerate(rows):
         table[:len(row), column] = row
@@ -150,14 +152,14 @@ def _world_groups(remote: list[_RemoteInput]) -> list[_WorldGroup]:
     return groups
 
 
-def _adversary_inputs(scenario: Scenario, raw_table: np.ndarray) -> tuple[list[_RemoteInput], np.ndarray]:
+def _adversary_inputs(scenario: Scenario, raw_table: np.ndarray,
+                      normal: tuple[int, ...]) -> tuple[list[_RemoteInput], np.ndarray]:
     """The bank's remote inputs and, for every entry of ``raw_table``, its remote slot (-1: none).
 
     A malicious adversary sends one stream to all (seeded with recipient 0, like its own
     state): one slot; a Byzantine one a stream per recipient j, seeded with (seed, k, j):
     a slot per edge.  The live adversary node seeds the same way.
     """
-    normal = scenario.normal_ids
     by_id = {a.agent: a for a in scenario.adversaries}
     inputs: list[_RemoteInput] = []
     slot_of_sender: dict[int, int] = {}
@@ -179,11 +181,11 @@ def _adversary_inputs(scenario: Scenario, raw_table: np.ndarray) -> tuple[list[_
     return inputs, slots
 
 
-def _bank_for(scenario: Scenario, workers: int | None) -> tuple[AgentBank, list[_RemoteInput]]:
-    """All normal agents in one bank: in-bank edges between them, the adversaries' edges remote."""
-    normal = scenario.normal_ids
+def _bank_for(scenario: Scenario, normal: tuple[int, ...],
+              workers: int | None) -> tuple[AgentBank, list[_RemoteInput]]:
+    """All normal agents (``normal``) in one bank: in-bank edges between them, the adversaries' remote."""
     raw = in_neighbour_index(scenario.graph, normal)
-    remote, slots = _adversary_inputs(scenario, raw)
+    remote, slots = _adversary_inputs(scenario, raw, normal)
     r, m, n = len(remote), len(normal), scenario.n
     # Agent index (0-based) -> input vector index: normal agents read the bank's wire values.
     lookup = np.full(n + 1, r + m, dtype=np.intp)
@@ -228,15 +230,16 @@ def simulate(scenario: Scenario, *, record_states: bool = True, steps: int | Non
     history = np.empty((total_steps + 1, scenario.n)) if record_states else None
     high = np.empty(total_steps + 1)
     low = np.empty(total_steps + 1)
-    bank, remote = _bank_for(scenario, workers)
+    normal = scenario.normal_ids  # a property that walks all n agents: once per run
+    bank, remote = _bank_for(scenario, normal, workers)
     with bank:
-        _run(scenario, bank, remote, history, high, low)
-    return SimulationResult(times=times, states=history, v=high - low, high=high, low=low,
-                            normal_ids=scenario.normal_ids,
-                            verdict=simulation_verdict(scenario, times, high, low))
+        _run(scenario, bank, remote, history, high, low, normal)
+    return SimulationResult(times=times, states=history, v=high - low, high=high, low=low, normal_ids=normal,
+                            verdict=simulation_verdict(scenario, times, high, low, normal=normal))
 
 
-def simulation_verdict(scenario: Scenario, times: np.ndarray, high: np.ndarray, low: np.ndarray) -> Verdict:
+def simulation_verdict(scenario: Scenario, times: np.ndarray, high: np.ndarray, low: np.ndarray, *,
+                       normal: tuple[int, ...] | None = None) -> Verdict:
     """The verdict on a simulated run of ``scenario``: ``M(t)``, ``m(t)`` at ``times = k dt`` [s].
 
     ``m(0)``, ``M(0)`` are the scenario's (its normal agents' initial
@@ -244,9 +247,10 @@ def simulation_verdict(scenario: Scenario, times: np.ndarray, high: np.ndarray, 
     clock starts the run at ``t = 0`` with every normal agent known at every
     sample; the overshoot allowed is ``scenario.tolerance`` and one step on
     the bound.  The batch simulator judges its elements with it too.
+    ``normal``: the scenario's normal ids when the caller has them.
     """
     dt = scenario.dt_s
-    normal = scenario.normal_ids
+    normal = scenario.normal_ids if normal is None else normal
     x0 = scenario.initial_states[np.asarray(normal, dtype=np.intp) - 1]
     return verdict_from_extremes(times, high, low, alpha=scenario.alpha, epsilon=scenario.epsilon,
                                  tolerance=scenario.tolerance, tolerance_s=dt, m0=float(x0.min()),
@@ -268,12 +272,12 @@ def _world(scenario: Scenario, step: int, t: float, normal_index: np.ndarray,
 
 
 def _run(scenario: Scenario, bank: AgentBank, remote: list[_RemoteInput], history: np.ndarray | None,
-         high: np.ndarray, low: np.ndarray) -> None:
+         high: np.ndarray, low: np.ndarray, normal: tuple[int, ...]) -> None:
     """Steps 0..T on the logical clock: advance, the adversaries' claims, the new inputs."""
     dt = scenario.dt_s
     dt_ns = round(dt * 1e9)
     total_steps = high.size - 1
-    normal_index = np.asarray(scenario.normal_ids, dtype=np.intp) - 1
+    normal_index = np.asarray(normal, dtype=np.intp) - 1
     own_signals = {a.agent: compile_signal(a.state, [scenario.seed, a.agent, 0])
                    for a in scenario.adversaries}
     own_world = {k for k, signal in own_signals.items() if signal.needs_world}
