@@ -33,6 +33,7 @@ from ftrc_cli.common import CliError, add_scenario_arguments, run, scenario_from
 from ftrc_core.run_options import Executor, NodeIO, RunOptions
 from ftrc_runner.environment import DdsSettings, Discovery, Transport, choose_domain
 from ftrc_runner.run import RunRequest, execute
+from ftrc_runner.supervisor import StartMethod
 from ftrc_viewer.plan import DEFAULT_PORT
 
 
@@ -57,6 +58,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="start only part of the scenario, e.g. 'agents:1-7', 'agents:8-15,monitor' (multi-host)")
     add('--discovery-timeout', type=float, default=60.0, metavar='SECONDS',
         help='give up if the network is not connected after this long (default 60 s)')
+    add('--start', choices=[m.value for m in StartMethod], default=StartMethod.FORK.value,
+        help='fork (default): every node process is forked from a zygote that imported rclpy, numpy and the '
+        'node modules once (no thread and no ROS context in it before a fork; docs/runner.md); spawn: a '
+        'fresh interpreter per node (python -m <module>), the baseline, and the choice for LTTng tracing')
     add('--executor', choices=[e.value for e in Executor], default='events',
         help="the nodes' executor (default events: rclpy's EventsExecutor)")
     add('--node-io', choices=[n.value for n in NodeIO], default='paced',
@@ -95,7 +100,7 @@ def request_from_args(args: argparse.Namespace) -> RunRequest:
                       Transport(args.transport))
     return RunRequest(scenario=scenario, options=options, dds=dds, only=args.only, out=args.out,
                       discovery_timeout_s=args.discovery_timeout, min_free_bytes=args.min_free_mib * 2**20,
-                      quiet=args.quiet, python=sys.executable,
+                      quiet=args.quiet, python=sys.executable, start=StartMethod(args.start),
                       foxglove_port=DEFAULT_PORT if args.foxglove and args.foxglove_port is None
                       else args.foxglove_port)
 

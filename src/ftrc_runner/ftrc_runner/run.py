@@ -35,10 +35,11 @@ from .cleaner import start_cleaner
 from .coordinator import Coordinator
 from .environment import REPO, DdsSettings
 from .events import Event, EventLog, RunMarker
+from .forkclient import ForkServerError
 from .progress import DiscoveryLine, discovery_view
 from .shm import clean_stale_fastdds_segments
 from .statuses import DiscoveryBook, DiscoveryProgress, bag_failure, status_sources, tick_counts
-from .supervisor import Supervisor
+from .supervisor import StartMethod, Supervisor
 from .viewer import check_port, spawn_viewer, viewer_died
 
 #: Margins [s]: the start is announced this far ahead; the experiment is watched this long past its end;
@@ -55,7 +56,8 @@ class RunRequest:
 
     ``only`` selects part of the network (:func:`ftrc_core.views.parse_only`);
     ``out`` None means :func:`ftrc_runner.output.default_out`; times in [s];
-    ``foxglove_port`` starts the Foxglove viewer on it (:mod:`ftrc_runner.viewer`).
+    ``foxglove_port`` starts the Foxglove viewer on it (:mod:`ftrc_runner.viewer`);
+    ``start`` how node processes start (:class:`ftrc_runner.supervisor.StartMethod`).
     """
 
     scenario: Scenario
@@ -68,6 +70,7 @@ class RunRequest:
     quiet: bool = False
     python: str = sys.executable
     foxglove_port: int | None = None
+    start: StartMethod = StartMethod.FORK
 
 
 @dataclass(frozen=True, slots=True)
@@ -147,8 +150,13 @@ class _Run:
 def _spawn(run: _Run, scenario_file: Path) -> None:
     """Write each node's params and start it (the monitor first: slowest to start, must hear everyone)."""
     plan = run.plan
-    run.book = DiscoveryBook(plan.expected, time.monotonic())  # discovery is timed from the first spawn
     run.line = DiscoveryLine.for_stdout(quiet=plan.request.quiet)
+    zygote = run.supervisor.zygote
+    waited_s = 0.0
+    if zygote is not None:  # the pre-started parent: the first fork is the first spawn
+        run.line.spawning(0, len(plan.nodes), 0.0)
+        waited_s = zygote.wait_ready()
+    run.book = DiscoveryBook(plan.expected, time.monotonic())  # discovery is timed from the first spawn
     processes: list[dict[str, object]] = []
     for identity in plan.nodes:
         params = output.write_params(run.out, identity, node_parameters(identity, run.options,
@@ -163,8 +171,12 @@ def _spawn(run: _Run, scenario_file: Path) -> None:
     if (port := plan.request.foxglove_port) is not None:  # last: it must not delay the network's start-up
         processes.append(spawn_viewer(run.supervisor, run.out, python=plan.request.python,
                                       options=run.options, scenario_file=scenario_file, port=port))
+    run.supervisor.all_started()
     output.write_processes(run.out, processes)
-    run.events.emit(Event.SPAWNED, processes=processes)
+    forkserver = None if zygote is None else {
+        'pid': zygote.process.pid, 'preload_s': zygote.preload_s, 'waited_s': waited_s,
+        'ready_s': None if zygote.ready_s is None else zygote.ready_s - zygote.began_s}
+    run.events.emit(Event.SPAWNED, processes=processes, start=plan.request.start.value, forkserver=forkserver)
     run.say(f'run: started {len(processes)} processes (pids {", ".join(str(p["pid"]) for p in processes)})')
 
 
@@ -321,15 +333,18 @@ def _supervised(plan: RunPlan, out: Path, events: EventLog) -> tuple[int, str]:
                 nodes=[node_name(n) for n in plan.nodes])
     print(f'run: {request.scenario.source} ({request.scenario.name}): {len(plan.nodes)} nodes, '
           f'ROS_DOMAIN_ID={request.dds.domain}, discovery {request.dds.discovery.value}, '
-          f'{request.scenario.rate_hz:g} Hz, {request.scenario.duration_s:g} s -> {out}', flush=True)
+          f'{request.scenario.rate_hz:g} Hz, {request.scenario.duration_s:g} s, start {request.start.value} '
+          f'-> {out}', flush=True)
     request.dds.apply(os.environ)  # the runner's own node discovers as the children do
-    supervisor = Supervisor(env=request.dds.environment(os.environ), cwd=REPO)
+    # Before the runner's own node: the zygote's imports overlap its start-up.
+    supervisor = Supervisor(env=request.dds.environment(os.environ), cwd=REPO, start=request.start,
+                            zygote_log=out / 'forkserver.log')
     with _signals_interrupt() as caught:
         try:
             run = _Run(plan, out, options, events, supervisor, Coordinator(status_sources(request.scenario),
                                                                              run_id=out.name))
             return _network(run, scenario_file)
-        except RunFailed as err:
+        except (RunFailed, ForkServerError) as err:
             print(f'error: {err}', file=sys.stderr, flush=True)
             return 1, str(err)
         except Interrupted:

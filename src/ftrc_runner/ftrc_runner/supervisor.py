@@ -7,20 +7,34 @@ signal when the *thread* that forked the child exits: spawn from the
 runner's main thread.  If the runner died between the fork and the
 ``prctl`` call, the child is already an orphan and the signal will never
 come; it sees that its parent is not the runner any more and exits at once.
+
+Two ways to start a node (:class:`StartMethod`): ``spawn`` execs a fresh
+interpreter per node; ``fork`` asks a zygote that imported rclpy and the
+project once (:mod:`ftrc_runner.forkserver`, :mod:`ftrc_runner.forkclient`)
+to fork it.  Either way a node is its own process in its own session and
+process group, with its log as stdout and stderr, SIGKILLed when the runner
+dies (through the zygote: SIGKILL on the runner's death, its children on
+its death), and its exit code or signal seen here (the zygote reports the
+wait status).  Commands that are not ``<the runner's python> -m <module>``
+are spawned in both.
 """
 
 from __future__ import annotations
 
 import ctypes
+import enum
 import os
 import signal
 import subprocess
+import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 from ftrc_core.summary import ProcessDeath, ProcessUsage
+
+from .forkclient import ForkedProcess, ForkServer
 
 #: ``PR_SET_PDEATHSIG`` of <linux/prctl.h>.
 PR_SET_PDEATHSIG = 1
@@ -63,12 +77,28 @@ def cpu_and_memory(pid: int) -> ProcessUsage | None:
     return ProcessUsage(cpu, rss_kib / 1024.0)
 
 
+class StartMethod(enum.Enum):
+    """How node processes are started."""
+
+    #: Forked from a zygote that imported rclpy, numpy and the node modules once.
+    FORK = 'fork'
+    #: A fresh interpreter per node (``python -m <module>``).
+    SPAWN = 'spawn'
+
+
+def forkable(command: Sequence[str], python: str) -> str | None:
+    """The module of ``command`` if it is ``python -m <module> ...`` with ``python``, else None."""
+    if len(command) >= 3 and command[1] == '-m' and os.path.realpath(command[0]) == os.path.realpath(python):
+        return command[2]
+    return None
+
+
 @dataclass(slots=True)
 class Child:
     """One OS process of the network (one or several ROS nodes) and what the supervisor knows of it."""
 
     label: str
-    process: subprocess.Popen[bytes]
+    process: subprocess.Popen[bytes] | ForkedProcess
     log_path: Path
     stopping: bool = False
     reported: bool = False
@@ -96,25 +126,50 @@ class Supervisor:
     ----------
     env, cwd
         The children's environment and working folder.
+    start
+        :class:`StartMethod`; ``FORK`` starts the zygote at once (its imports overlap what the
+        runner does before the first spawn), its output to ``zygote_log``.
     """
 
-    def __init__(self, *, env: Mapping[str, str], cwd: Path) -> None:
+    def __init__(self, *, env: Mapping[str, str], cwd: Path, start: StartMethod = StartMethod.SPAWN,
+                 zygote_log: Path | None = None) -> None:
         self._env = dict(env)
         self._cwd = cwd
         self._preexec = parent_death_preexec(os.getpid())
         self.children: list[Child] = []
+        self.zygote: ForkServer | None = None
+        if start is StartMethod.FORK:
+            self.zygote = ForkServer.start(env=self._env, cwd=cwd, preexec=self._preexec,
+                                           log_path=zygote_log or cwd / 'forkserver.log')
 
     def spawn(self, label: str, command: Sequence[str], log_path: Path) -> Child:
-        """Start ``command`` in its own session and process group, output to ``log_path``."""
+        """Start ``command`` in its own session and process group, output to ``log_path``.
+
+        Raises
+        ------
+        ForkServerError
+            The zygote refused (not fork-safe) or is gone.
+        """
         log_path.parent.mkdir(parents=True, exist_ok=True)
+        module = None if self.zygote is None or self.zygote.retired else forkable(command, sys.executable)
         with log_path.open('wb') as log:
-            process = subprocess.Popen(
-                list(command), stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT, env=self._env,
-                cwd=self._cwd, start_new_session=True,
-                preexec_fn=self._preexec)  # noqa: PLW1509 - it only calls prctl and getppid
+            process: subprocess.Popen[bytes] | ForkedProcess
+            if self.zygote is not None and module is not None:  # module is None once it retired
+                process = self.zygote.spawn(module, command[3:], log, cwd=self._cwd,
+                                            name=label.replace(' ', '_'), command=command)
+            else:
+                process = subprocess.Popen(
+                    list(command), stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
+                    env=self._env, cwd=self._cwd, start_new_session=True,
+                    preexec_fn=self._preexec)  # noqa: PLW1509 - it only calls prctl and getppid
         child = Child(label, process, log_path)
         self.children.append(child)
         return child
+
+    def all_started(self) -> None:
+        """Every process of the run is started: the zygote (if any) retires; later spawns exec."""
+        if self.zygote is not None:
+            self.zygote.retire()
 
     def newly_dead(self) -> list[tuple[Child, ProcessDeath]]:
         """Children that exited on their own since the last call, each with its record."""
@@ -148,6 +203,8 @@ class Supervisor:
                 child.process.wait(timeout=5.0)
             except subprocess.TimeoutExpired:
                 pass
+        if self.zygote is not None:
+            self.zygote.close()
         return killed
 
 
