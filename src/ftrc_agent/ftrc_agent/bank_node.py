@@ -17,7 +17,6 @@ timer and a callback per message.
 
 from __future__ import annotations
 
-import array
 import os
 import time
 from collections.abc import Callable, Sequence
@@ -26,11 +25,9 @@ from typing import Any
 
 import numpy as np
 from rclpy.node import Node
-from std_msgs.msg import MultiArrayDimension
 
 from ftrc_core import topics
 from ftrc_core.bank import AgentBank, ControlLaw, input_table
-from ftrc_core.observer import pack_states
 from ftrc_core.run_options import NodeIO, Role
 from ftrc_core.timing import TickSchedule, phase_ns
 from ftrc_core.views import AgentView
@@ -40,8 +37,13 @@ from ftrc_ros.qos import START, VALUE_PUBLISHER, VALUE_SUBSCRIBER
 from ftrc_ros.scenario_node import DEFAULT_NAMES, NodeSetup, configure
 from ftrc_ros.topic_types import message_class
 
+from .wire import Float64Wire, StatesWire
+
 #: Status messages are published this often [ns].
 STATUS_PERIOD_NS = 500_000_000
+#: Before the start, a host asks which of its ``/g`` and ``/state`` have subscribers this often [ns]
+#: (after it, every status period), so a newly matched in-edge waits at most this for its first sample.
+AUDIENCE_PERIOD_NS = 100_000_000
 
 
 class BankNode(PacedNodeParts, Node):
@@ -103,21 +105,19 @@ class BankNode(PacedNodeParts, Node):
         self.state_pubs = [self.create_publisher(float64, topics.state_topic(a), VALUE_PUBLISHER.rclpy())
                            for a in self.ids]
         self.statuses = [StatusPublisher(self, topics.status_topic(a)) for a in self.ids]
-        self.msg = float64()
-        self.states_pub, self.states_msg = None, None
+        self.wire = Float64Wire()
+        # A host publishes an agent's /g and /state only while they have a subscriber (another host's
+        # in-edge, the bag, ros2 topic echo): in a host most have none (in-bank edges are read from
+        # memory, the monitor reads /states), and each publish costs as much without a reader as a
+        # whole tick's bank step.  An agent node always publishes.
+        self.audience = (list(range(len(self.ids))), list(range(len(self.ids))))
+        self.next_audience_ns = 0
+        self.states_pub: Any = None
         if self.role is Role.HOST:
-            self.states_pub, self.states_msg = self._states_publisher()
-
-    def _states_publisher(self) -> tuple[Any, Any]:
-        """The host's ``/states`` publisher and its message, the layout filled in once (2 rows x m agents)."""
-        array_class = message_class(topics.FLOAT64_MULTI_ARRAY)
-        m = len(self.ids)
-        msg = array_class()
-        msg.layout.dim = [MultiArrayDimension(label=topics.STATES_ROWS_LABEL, size=2, stride=2 * m),
-                          MultiArrayDimension(label=topics.STATES_COLUMNS_LABEL, size=m, stride=m)]
-        publisher = self.create_publisher(array_class, topics.host_states_topic(self.get_name()),
-                                          VALUE_PUBLISHER.rclpy())
-        return publisher, msg
+            self.states_wire = StatesWire(self.ids)
+            self.states_pub = self.create_publisher(message_class(topics.FLOAT64_MULTI_ARRAY),
+                                                    topics.host_states_topic(self.get_name()),
+                                                    VALUE_PUBLISHER.rclpy())
 
     def _on_value(self, slot: int, msg: Any) -> None:
         """Callback mode: store the newest sample, nothing else."""
@@ -138,21 +138,29 @@ class BankNode(PacedNodeParts, Node):
         clock = self.schedule.clock
         if clock is not None and clock is not self.bank.clock and self.schedule.start_ns is not None:
             self.bank.start(clock, start_ns=self.schedule.start_ns)
+        if self.role is Role.HOST and now >= self.next_audience_ns:
+            self._find_audience(now)
         self._publish(self.bank.tick(now))
         self._report(now)
 
+    def _find_audience(self, now: int) -> None:
+        """Which agents' ``/g`` and ``/state`` have a subscriber now (:attr:`audience`)."""
+        g, state = ([k for k, publisher in enumerate(publishers) if publisher.get_subscription_count()]
+                    for publishers in (self.g_pubs, self.state_pubs))
+        self.audience = (g, state)
+        started = self.schedule.start_ns is not None
+        self.next_audience_ns = now + (STATUS_PERIOD_NS if started else AUDIENCE_PERIOD_NS)
+
     def _publish(self, wire: np.ndarray) -> None:
-        msg = self.msg
-        for publisher, value in zip(self.g_pubs, wire.tolist(), strict=True):
-            msg.data = value
-            publisher.publish(msg)
-        for publisher, value in zip(self.state_pubs, self.bank.x.tolist(), strict=True):
-            msg.data = value
-            publisher.publish(msg)
+        # Serialized here (ftrc_agent.wire): the same bytes as rclpy's, without its per-message conversion.
+        for publishers, values, audience in ((self.g_pubs, wire, self.audience[0]),
+                                             (self.state_pubs, self.bank.x, self.audience[1])):
+            if audience:
+                data = self.wire.encode(values)
+                for k in audience:
+                    publishers[k].publish(data[k])
         if self.states_pub is not None:
-            # array('d') is what the message's float64[] setter takes without a copy element by element.
-            self.states_msg.data = array.array('d', pack_states(self.ids, self.bank.x).tobytes())
-            self.states_pub.publish(self.states_msg)
+            self.states_pub.publish(self.states_wire.encode(self.bank.x))
 
     def _report(self, now: int) -> None:
         if not self.ready_reported and self.bank.ready:

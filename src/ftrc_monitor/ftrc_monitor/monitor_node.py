@@ -11,9 +11,10 @@ arrived from its hidden inbox and gives
   samples (:func:`ftrc_core.observer.unpack_states`);
 * every message, as received, to :class:`ftrc_monitor.recorder.Recorder`
   (the rosbag2 bag; ``/ftrc/start`` goes to disk at once);
-* from every 0.5 s on, the publishers of the ROS graph to
-  :class:`ftrc_core.audit.GraphAudit` (intruders), topic by topic for at
-  most :data:`AUDIT_BUDGET_NS` a tick, and a status on ``/ftrc/monitor/status``.
+* every 0.5 s, the publishers of the ROS graph (node by node, and topic by
+  topic for at most :data:`AUDIT_BUDGET_NS` a tick) to
+  :class:`ftrc_core.audit.GraphAudit` (intruders), and a status on
+  ``/ftrc/monitor/status``.
 
 At start + ``duration_s`` it writes the observer's three-state verdict
 (:meth:`ftrc_core.analysis.Verdict.as_dict`) to ``summary_path`` and to its
@@ -35,7 +36,7 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
-from rclpy.node import Node
+from rclpy.node import Node, NodeNameNonExistentError
 from rclpy.serialization import deserialize_message, serialize_message
 
 from ftrc_core import topics
@@ -136,7 +137,8 @@ class MonitorNode(Node):
         self.audit = GraphAudit({**view.expected_publishers,
                                  **{topics.host_states_topic(name): (name,) for name, _ in hosts}})
         self.audit_queue: list[str] = []
-        self.next_audit_ns = 0
+        self.next_audit_ns = self.sweep_began_ns = 0
+        self.audit_sweep_s: float | None = None
         self._subscribe(view, hosts if self.recorder is None else ())
         self.heard_topics: set[str] = set()
         self.float64, self.string = message_class(topics.FLOAT64), message_class(topics.STRING)
@@ -233,12 +235,23 @@ class MonitorNode(Node):
             self.recorder.write(topic, now, serialize_message(msg))
 
     def _audit(self, now: int) -> None:
-        """Audit the next topics of the sweep for :data:`AUDIT_BUDGET_NS` (at least one); a new sweep
-        begins :data:`STATUS_PERIOD_NS` after the previous one began."""
-        if not self.audit_queue:
-            names = [name for name, _types in self.get_topic_names_and_types()]
-            self.audit_queue = self.audit.topics_to_check(names)[::-1]
+        """Every :data:`STATUS_PERIOD_NS` the publishers of every node (a query per node: cheap); then
+        each topic's publishers (a query per topic), for :data:`AUDIT_BUDGET_NS` a tick at most.
+
+        The listing by node finds a foreign node (``ros2 topic pub``, a replay) or two nodes of one
+        name (another run) within a period however large the graph; the sweep by topic, which sees
+        each DDS endpoint, also finds a writer without a ROS node and is done in as many ticks as its
+        queries need (``audit_sweep_s``); a new sweep begins a period after the previous one began.
+        """
+        if now >= self.next_audit_ns:
             self.next_audit_ns = now + STATUS_PERIOD_NS
+            self._report_intruders(self._node_snapshot(), now)
+            if not self.audit_queue:
+                names = [name for name, _types in self.get_topic_names_and_types()]
+                self.audit_queue = self.audit.topics_to_check(names)[::-1]
+                self.sweep_began_ns = now
+        if not self.audit_queue:
+            return
         deadline = time.perf_counter_ns() + AUDIT_BUDGET_NS
         snapshot: list[Endpoint] = []
         checked = 0
@@ -247,8 +260,32 @@ class MonitorNode(Node):
             checked += 1
             snapshot.extend(Endpoint(topic, info.node_name, info.node_namespace, bytes(info.endpoint_gid))
                             for info in self.get_publishers_info_by_topic(topic))
+        if not self.audit_queue:
+            self.audit_sweep_s = (now - self.sweep_began_ns) / 1e9
+        self._report_intruders(snapshot, now)
+
+    def _node_snapshot(self) -> list[Endpoint]:
+        """The run-namespace topics each node of the graph publishes on, one pseudo-endpoint per node.
+
+        The graph has no endpoint ids by node: each node listing stands for one endpoint (``gid`` its
+        name and its rank among the nodes of that name), so two nodes of one name are two publishers.
+        """
+        endpoints: list[Endpoint] = []
+        ranks: dict[tuple[str, str], int] = {}
+        for name, namespace in self.get_node_names_and_namespaces():
+            rank = ranks[(name, namespace)] = ranks.get((name, namespace), -1) + 1
+            try:
+                published = self.get_publisher_names_and_types_by_node(name, namespace)
+            except NodeNameNonExistentError:
+                continue  # it left the graph since the listing
+            gid = f'node {namespace}/{name} #{rank}'.encode()
+            endpoints.extend(Endpoint(topic, name, namespace, gid) for topic, _types in published
+                             if topic.startswith(topics.NAMESPACE + '/'))
+        return endpoints
+
+    def _report_intruders(self, snapshot: list[Endpoint], now: int) -> None:
         for intruder in self.audit.check(snapshot, now_ns=now, start_ns=self.observer.start_ns):
-            allowed = self.view.expected_publishers.get(intruder.topic, ())
+            allowed = self.audit.expected.get(intruder.topic, ())
             self.get_logger().warning(f'intruder: {intruder.node} publishes on {intruder.topic}, which the '
                                       f'scenario gives to {list(allowed) or "nobody"}')
 
@@ -295,10 +332,12 @@ class MonitorNode(Node):
 
     def _sources(self) -> dict[str, object]:
         """Where the states came from: ``observed_from`` (the topics taken: ``host_states``, one
-        ``/states`` array per host, or ``agent_states``, a ``/state`` per agent) and how many
-        ``/states`` arrays were refused for ids that are not their host's."""
+        ``/states`` array per host, or ``agent_states``, a ``/state`` per agent), how many
+        ``/states`` arrays were refused for ids that are not their host's, and how long the last
+        whole sweep of the graph audit took (``audit_sweep_s``, None before the first) [s]."""
         return {'observed_from': 'host_states' if self.host_states else 'agent_states',
-                'states_rejected': sum(host.rejected for host in self.host_states)}
+                'states_rejected': sum(host.rejected for host in self.host_states),
+                'audit_sweep_s': self.audit_sweep_s}
 
     def close(self) -> None:
         """An interrupted monitor still judges what it saw; then the bag is closed and the inbox destroyed."""
