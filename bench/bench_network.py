@@ -20,7 +20,12 @@ Cases (``--cases``, default all, in this order):
   ``make run`` can afford);
 * ``n60-200-hosts``: 60 agents in 2 hosts at 200 Hz, no bag;
 * ``n200-50-hosts`` ... ``n800-50-hosts``: 200 to 800 agents in hosts of 50
-  at 50 Hz for 10 s, no bag, epsilon = 2 (the largest network that converges).
+  at 50 Hz for 10 s, no bag, epsilon = 2;
+* ``n1000-50-hosts``: 1,000 agents the same way, epsilon = 3 (below).
+
+In these host cases the monitor takes one ``/ftrc/<host>/states`` array per
+host and tick instead of a ``/state`` per agent (``observed_from``:
+``host_states``; docs/topics.md), and reports how many samples it took.
 
 Runs without a bag (``bag.record=false``) keep the monitor (V over every
 normal agent) but do not record: a Python recorder cannot take tens of
@@ -30,7 +35,14 @@ The large cases judge consensus with epsilon = 2 (10 alpha dt) instead of the
 paper scenario's 1: on the 11-circulant with 200 or more agents the sampled
 system's own V settles at 0.6-1.7 (``scripts/simulate.py --set n=600
 --duration 15``: V_final 1.68), so epsilon = 1 would call the simulator itself
-unconverged.  Each row shows the simulator's verdict beside the live one.
+unconverged.  At 1,000 agents even epsilon = 2 is on that plateau: the
+simulator's V falls to 3.0 by t = 2.5 s, then stays between 2.0 and 2.7 to
+the end (V_final 2.01; ``scripts/simulate.py --set n=1000 --rate 50
+--duration 10 --set analysis.epsilon=2`` reports consensus not reached), so
+the case judges consensus with epsilon = 3 (15 alpha dt), where the
+simulator's consensus time (2.58 s) is the end of the descent, not a
+crossing of the plateau.  Each row shows the simulator's verdict beside the
+live one.
 """
 
 from __future__ import annotations
@@ -78,6 +90,8 @@ CASES = (
     Case('n60-200-hosts', 60, 200.0, nodes_per_process=30, bag=False),
     *(Case(f'n{n}-50-hosts', n, 50.0, nodes_per_process=50, duration_s=10.0, bag=False,
            extra=('--set', 'analysis.epsilon=2.0')) for n in (200, 400, 600, 800)),
+    Case('n1000-50-hosts', 1000, 50.0, nodes_per_process=50, duration_s=10.0, bag=False,
+         extra=('--set', 'analysis.epsilon=3.0')),
 )
 
 
@@ -105,6 +119,8 @@ def run(case: Case, domain: int) -> dict[str, object]:
             row['error'] = (errors or completed.stderr.strip().splitlines() or ['no summary'])[0][:160]
             return row
         summary = json.loads(summary_path.read_text())
+        monitor_path = out / 'monitor_summary.json'
+        monitor = json.loads(monitor_path.read_text()) if monitor_path.exists() else {}
     rates = [float(v) for v in summary['achieved_rate_hz'].values() if v is not None]
     lates = [float(v) for v in summary['late_tick_fraction'].values() if v is not None]
     resources = summary['resources']
@@ -123,6 +139,13 @@ def run(case: Case, domain: int) -> dict[str, object]:
         'wake_p99_ms': summary['tick_lateness_ms']['p99_ms'],
         'cpu_cores': resources['cpu_cores_total'],
         'cpu_cores_by_process': resources['cpu_cores_by_process'],
+        'cpu_cores_monitor': resources['cpu_cores_by_process'].get('monitor'),
+        # The agents' processes (hosts, or one per agent), without the monitor and the adversaries.
+        'cpu_cores_agents': sum(v for k, v in resources['cpu_cores_by_process'].items()
+                                if k.startswith('agent')),
+        'monitor_samples': summary.get('monitor_samples'),
+        'monitor_observed_from': monitor.get('observed_from'),
+        'monitor_audit_sweep_s': monitor.get('audit_sweep_s'),
         'rss_total_mib': resources['rss_mib_total'],
         'rss_per_agent_process_mib': statistics.median(agent_rss) if agent_rss else None,
         'discovery_s': summary['discovery_s'],
