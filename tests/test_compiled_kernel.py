@@ -54,7 +54,7 @@ def test_the_sums_are_the_reference_paths_on_hard_columns(width):
     kernel, rng = compiled.load(), np.random.default_rng(width)
     for m in (1, 15, 16, 17, 100):
         values = hard_values(rng, 3 * m + 1)
-        wide = rng.integers(0, values.size, (width, m + 5))
+        wide = rng.integers(0, values.size, (width, m + 5)).astype(np.int32)
         indices = wide[:, 2:m + 2]
         own = np.where(rng.random(m) < 0.3, values[indices[0]] if width else 0.0, hard_values(rng, m))
         for cut in sorted({0, 1, 2, width // 2, width} & set(range(width + 1))):
@@ -89,13 +89,13 @@ def test_the_kernel_refuses_what_it_cannot_take():
     kernel, values = compiled.load(), np.zeros(4)
     out, own = np.empty(2), np.zeros(2)
     with pytest.raises(ValueError, match='refused width 25'):
-        kernel.sums(values, np.zeros((25, 2), dtype=np.intp), own, 0, sorting_network(24), out, None)
+        kernel.sums(values, np.zeros((25, 2), dtype=np.int32), own, 0, sorting_network(24), out, None)
     with pytest.raises(ValueError, match='network'):
-        kernel.sums(values, np.zeros((2, 2), dtype=np.intp), own, 0, ((0, 2),), out, None)
+        kernel.sums(values, np.zeros((2, 2), dtype=np.int32), own, 0, ((0, 2),), out, None)
     with pytest.raises(ValueError, match='own must be a contiguous float64'):
-        kernel.sums(values, np.zeros((2, 2), dtype=np.intp), np.zeros(4)[::2], 0, ((0, 1),), out, None)
-    with pytest.raises(ValueError, match='indices must be int64'):
-        kernel.sums(values, np.zeros((2, 2), dtype=np.int32), own, 0, ((0, 1),), out, None)
+        kernel.sums(values, np.zeros((2, 2), dtype=np.int32), np.zeros(4)[::2], 0, ((0, 1),), out, None)
+    with pytest.raises(ValueError, match='indices must be int32'):
+        kernel.sums(values, np.zeros((2, 2), dtype=np.intp), own, 0, ((0, 1),), out, None)
 
 
 def test_the_environment_chooses_the_kernel(monkeypatch):

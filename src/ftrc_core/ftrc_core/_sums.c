@@ -43,12 +43,12 @@ const char *ftrc_sums_digest(void) { return FTRC_SUMS_DIGEST; }
 int64_t ftrc_sums_max_rows(void) { return MAX_ROWS; }
 
 /* The rows of one block, rules (a) and (c): returns the number of dropped values in cnt. */
-static void gather_careful(double v[MAX_ROWS][LANES], const double *values, const int64_t *table,
+static void gather_careful(double v[MAX_ROWS][LANES], const double *values, const int32_t *table,
                            int64_t stride, const double *own, int64_t width, int64_t lanes,
                            int64_t cnt[LANES]) {
     for (int64_t b = 0; b < LANES; b++) cnt[b] = 0;
     for (int64_t j = 0; j < width; j++) {
-        const int64_t *row = table + j * stride;
+        const int32_t *row = table + j * stride;
         for (int64_t b = 0; b < lanes; b++) {
             double r = values[row[b]];
             int bad_received = !(fabs(r) <= DBL_MAX);
@@ -63,11 +63,11 @@ static void gather_careful(double v[MAX_ROWS][LANES], const double *values, cons
 }
 
 /* The rows of one block when every difference is finite (then every value is): 0 if not so. */
-static int gather_fast(double v[MAX_ROWS][LANES], const double *values, const int64_t *table,
+static int gather_fast(double v[MAX_ROWS][LANES], const double *values, const int32_t *table,
                        int64_t stride, const double *own, int64_t width) {
     int ok = 1;
     for (int64_t j = 0; j < width; j++) {
-        const int64_t *row = table + j * stride;
+        const int32_t *row = table + j * stride;
         for (int64_t b = 0; b < LANES; b++) {
             double d = values[row[b]] - own[b];
             v[j][b] = d;
@@ -156,12 +156,13 @@ static double input_of(double s, int64_t mode, double alpha, double deadband) {
 /* out[i] = agent i's input (or, mode 0, the ascending sum of its kept differences); dropped[i] += the
  * number of its received values dropped as non-finite.
  *
- * values: the input vector; table: (width, m) indices into it, row j at table + j * stride, every
- * index checked by the caller; own: (m,); network: `comparators` pairs (i, j), i < j, that sort
+ * values: the input vector; table: (width, m) int32 indices into it (half the memory traffic of
+ * int64: the table is most of what a step reads), row j at table + j * stride, every index checked
+ * by the caller; own: (m,); network: `comparators` pairs (i, j), i < j, that sort
  * `width` rows; cut: rows trimmed per side (0 <= cut <= width); mode, alpha, deadband: input_of;
  * dropped may be NULL.  Returns 0, or -1 for arguments outside those ranges (nothing written).
  */
-int ftrc_gathered_sums(const double *values, const int64_t *table, int64_t stride, const double *own,
+int ftrc_gathered_sums(const double *values, const int32_t *table, int64_t stride, const double *own,
                        int64_t width, int64_t m, int64_t cut, int64_t mode, double alpha, double deadband,
                        const int32_t *network, int64_t comparators, double *out, int64_t *dropped) {
     if (width < 0 || width > MAX_ROWS || cut < 0 || cut > width || mode < 0 || mode > 2) return -1;
@@ -174,7 +175,7 @@ int ftrc_gathered_sums(const double *values, const int64_t *table, int64_t strid
     int avx = has_avx();
     for (int64_t base = 0; base < m; base += LANES) {
         int64_t lanes = m - base < LANES ? m - base : LANES;
-        const int64_t *block = table + base;
+        const int32_t *block = table + base;
         int fast = lanes == LANES && gather_fast(v, values, block, stride, own + base, width);
         if (fast) {
             for (int64_t b = 0; b < LANES; b++) cnt[b] = 0;
@@ -183,9 +184,9 @@ int ftrc_gathered_sums(const double *values, const int64_t *table, int64_t strid
         }
         sort_rows(v, network, comparators, avx);
         trimmed_sums(v, width, cut, s);
-        for (int64_t b = 0; b < lanes; b++) {
-            out[base + b] = input_of(s[b], mode, alpha, deadband);
-            if (dropped) dropped[base + b] += cnt[b];
+        for (int64_t b = 0; b < lanes; b++) out[base + b] = input_of(s[b], mode, alpha, deadband);
+        if (dropped && !fast) {  /* a fast block dropped nothing: spare the counters' memory traffic */
+            for (int64_t b = 0; b < lanes; b++) dropped[base + b] += cnt[b];
         }
     }
     return 0;

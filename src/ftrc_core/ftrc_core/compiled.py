@@ -70,9 +70,9 @@ class CompiledSums:
              deadband: float = 0.0) -> None:
         """``out[i]`` = agent i's input (``mode``); ``dropped[i]`` += its received values dropped.
 
-        ``values`` (float64, contiguous), ``indices`` (d, m) intp rows of unit
+        ``values`` (float64, contiguous), ``indices`` (d, m) int32 rows of unit
         stride, every entry a valid index of ``values`` (checked by the caller:
-        :class:`ftrc_core.kernels.GatherTable`), ``own`` and ``out`` (m,)
+        :attr:`ftrc_core.kernels.GatherTable.compact`), ``own`` and ``out`` (m,)
         contiguous float64, ``dropped`` (m,) contiguous int64 or None;
         ``network`` sorts d rows.  ``mode``: :data:`SUMS` (the ascending sums
         of :func:`ftrc_core.kernels.reference_sums`), :data:`FTRC_INPUTS` or
@@ -84,14 +84,14 @@ class CompiledSums:
                                    ('out', out, np.float64), ('dropped', dropped, np.int64)):
             if array is not None and (array.dtype != dtype or not array.flags.c_contiguous):
                 raise ValueError(f'{name} must be a contiguous {np.dtype(dtype)} array, got {array.dtype}')
-        rows_ok = indices.size == 0 or ((m == 1 or indices.strides[1] == 8) and indices.strides[0] % 8 == 0)
-        if indices.dtype != np.int64 or np.intp != np.int64 or not rows_ok:
-            raise ValueError(f'indices must be int64 with contiguous rows, got {indices.dtype} '
+        rows_ok = indices.size == 0 or ((m == 1 or indices.strides[1] == 4) and indices.strides[0] % 4 == 0)
+        if indices.dtype != np.int32 or not rows_ok:
+            raise ValueError(f'indices must be int32 with contiguous rows, got {indices.dtype} '
                              f'strides {indices.strides}')
         if own.shape != (m,) or out.shape != (m,) or (dropped is not None and dropped.shape != (m,)):
             raise ValueError(f'own, out and dropped must have shape ({m},)')
         pairs = np.asarray(network, dtype=np.int32).reshape(-1, 2)
-        stride = indices.strides[0] // 8 if indices.size else 0
+        stride = indices.strides[0] // 4 if indices.size else 0
         status = self.function(values.ctypes.data, indices.ctypes.data, stride, own.ctypes.data, width, m,
                                cut, mode, alpha, deadband, pairs.ctypes.data, len(pairs), out.ctypes.data,
                                None if dropped is None else dropped.ctypes.data)

@@ -68,7 +68,7 @@ contraction, so every operation is the IEEE one written.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import partial
 
 import numpy as np
@@ -154,12 +154,16 @@ def column_sums(received: np.ndarray, own: np.ndarray, cut: int, *, sign_only: b
 class GatherTable:
     """A ``(d, m)`` index table into a vector of ``size`` values, checked once: received = values[indices].
 
+    ``compact`` holds the same indices as int32 (None when ``size`` needs
+    more), for the compiled path: the table is most of what a step reads.
+
     >>> GatherTable(np.array([[0, 2]]), 3).indices.flags.writeable, GatherTable(np.zeros((0, 4), int), 1).size
     (False, 1)
     """
 
     indices: np.ndarray
     size: int
+    compact: np.ndarray | None = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         indices = np.array(self.indices, dtype=np.intp, order='C')
@@ -169,6 +173,10 @@ class GatherTable:
                              f'{indices.shape} and range {low}..{high}')
         indices.flags.writeable = False
         object.__setattr__(self, 'indices', indices)
+        compact = indices.astype(np.int32) if self.size <= np.iinfo(np.int32).max else None
+        if compact is not None:
+            compact.flags.writeable = False
+        object.__setattr__(self, 'compact', compact)
 
 
 def gathered_sums(values: np.ndarray, table: GatherTable, own: np.ndarray, cut: int, *, sign_only: bool,

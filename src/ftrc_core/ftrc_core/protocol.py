@@ -252,9 +252,9 @@ def control_inputs_gathered(protocol: Protocol, own: np.ndarray, values: np.ndar
                          f'{(width, m)}')
     total = np.empty(m, dtype=np.float64) if out is None else out
     cut = min(f, width) if protocol is not Protocol.LINEAR else 0
-    if compiled is not None and width <= compiled.max_rows:
+    if compiled is not None and width <= compiled.max_rows and table.compact is not None:
         mode = FTRC_INPUTS if protocol is Protocol.FTRC else SUM_INPUTS
-        compiled.sums(values, table.indices, own, cut, sorting_network(width), total, dropped, mode=mode,
+        compiled.sums(values, table.compact, own, cut, sorting_network(width), total, dropped, mode=mode,
                       alpha=alpha, deadband=deadband)
         return total
     gathered_sums(values, table, own, cut, sign_only=_sign_only(protocol, deadband), total=total,
