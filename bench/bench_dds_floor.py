@@ -1,16 +1,34 @@
 #!/usr/bin/env python3
-"""Benchmark: what the middleware alone costs for the paper's traffic (no protocol, no monitor).
+"""Benchmark: what the middleware alone costs for the network's traffic (no protocol, no status, no bag).
 
-Starts ``--processes`` (13, the paper's normal agents) bare rclpy processes on
+``--traffic agents`` (default, the first floor, kept for continuity): starts
+``--processes`` (13, the paper's normal agents) bare rclpy processes on
 the project's localhost Fast DDS profile.  Each publishes one Float64 per
 tick at ``--rate`` Hz on its own topic and, at each tick, takes the newest
 sample of ``--in-degree`` (11) other processes' topics: the pattern of the
 agents, with nothing else (no control law, no status, no /state, no
-recorder).  Prints one JSON object: CPU in cores (utime + stime over the
-measured window, summed over the processes; split into the Python thread and
-Fast DDS's threads from /proc/self/task), the wall time per tick of the
-takes and of the publish, and the one-hop latency of the samples taken.  This is the floor under
-the process-per-node network.
+recorder).  Prints one JSON object (``benchmark: dds_floor``): CPU in cores
+(utime + stime over the measured window, summed over the processes; split
+into the Python thread and Fast DDS's threads from /proc/self/task), the
+wall time per tick of the takes and of the publish, and the one-hop latency
+of the samples taken.
+
+``--traffic network`` (:mod:`floor_network`): a floor that does exactly the
+network's traffic, planned from the nodes' own views (:mod:`dds_floor_traffic`:
+the same 16 processes, topics, types, QoS, publications per tick including
+``/state`` and the adversaries' streams, takes, and the recording monitor's
+every-sample takes and ``v/max/min``), run interleaved with the real paper
+network (floor, network, floor, network ...: ``--runs`` pairs) and measured
+the same way from /proc.  Prints a line per run, then one JSON object with
+``benchmark: floor``, ``traffic: network``, ``floor_cores``,
+``network_cores``, ``ratio`` (their medians' ratio), ``ratio_per_tick``
+(median over runs of the ratio of core-seconds per agent tick),
+``saturated`` (an agent median rate below 95 % of ``--rate`` in a run: equal
+cores then mean nothing), ``ratios``, ``runs`` (per run and kind: ``cores``,
+``by_class`` {agent, adversary, monitor: processes, total, python, other},
+agent rates, late fraction, the network's ``summary_cores``) and
+``load_1min``.  ``--traffic all`` runs the first floor too and adds its
+object as ``agents_floor``.
 """
 
 from __future__ import annotations
@@ -23,9 +41,10 @@ import sys
 import time
 from pathlib import Path
 
-from floor_network import add_network_arguments, network_floor
-
 REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))  # bench/ as a namespace package, as mypy and the tests see it
+
+from bench.floor_network import add_network_arguments, network_floor  # noqa: E402
 
 CHILD = r'''
 import json, os, resource, sys, time
@@ -158,7 +177,13 @@ def main(argv: list[str] | None = None) -> int:
     old = agents_floor(args) if args.traffic == 'all' else None
     if old is not None:
         print(f"agents floor: {old['cpu_cores_total']:.2f} cores in {old['processes']} processes", flush=True)
-    row = network_floor(args)
+    from ftrc_core.errors import FtrcError
+
+    try:
+        row = network_floor(args)
+    except FtrcError as err:  # the scenario (named in the message) cannot be read
+        print(f'error: {err}', file=sys.stderr)
+        return 2
     if old is not None:
         row['agents_floor'] = old
     print(json.dumps(row))

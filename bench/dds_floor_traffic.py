@@ -39,7 +39,7 @@ from typing import Any
 REPO = Path(__file__).resolve().parents[1]
 
 
-def _agent_plan(view: Any) -> dict[str, object]:
+def _agent_plan(view: Any) -> dict[str, Any]:
     from ftrc_core import topics
 
     return {'label': f'agent {view.agent}', 'node': view.node,
@@ -51,7 +51,7 @@ def _agent_plan(view: Any) -> dict[str, object]:
             'phase': view.tick_phase}
 
 
-def _adversary_plan(view: Any) -> dict[str, object]:
+def _adversary_plan(view: Any) -> dict[str, Any]:
     from ftrc_core import topics
 
     return {'label': f'adversary {view.agent}', 'node': view.node,
@@ -63,7 +63,7 @@ def _adversary_plan(view: Any) -> dict[str, object]:
             'phase': view.tick_phase}
 
 
-def _monitor_plan(view: Any) -> dict[str, object]:
+def _monitor_plan(view: Any) -> dict[str, Any]:
     from ftrc_core import topics
 
     recording = view.bag_path is not None
@@ -77,7 +77,7 @@ def _monitor_plan(view: Any) -> dict[str, object]:
             'rate_hz': view.sample_rate_hz}
 
 
-def traffic_plan(scenario: Any, options: Any) -> list[dict[str, object]]:
+def traffic_plan(scenario: Any, options: Any) -> list[dict[str, Any]]:
     """One plan per process of a process-per-node run of ``scenario``: monitor, adversaries, agents.
 
     Each plan: ``label`` (as the runner names the process), ``node``,
@@ -102,11 +102,11 @@ def traffic_plan(scenario: Any, options: Any) -> list[dict[str, object]]:
     return plans
 
 
-def runner_plan(plans: list[dict[str, object]]) -> dict[str, object]:
+def runner_plan(plans: list[dict[str, Any]]) -> dict[str, Any]:
     """The runner's stand-in: latches ``/ftrc/start``, subscribes to every status and ``/ftrc/monitor/v``."""
     from ftrc_core import topics
 
-    statuses = sorted(str(t) for p in plans for t, _role in p['idle'])  # type: ignore[attr-defined]
+    statuses = sorted(str(t) for p in plans for t, _role in p['idle'])
     return {'label': 'runner', 'node': 'run_network', 'publish': [], 'latch': [[topics.START_TOPIC, 'start']],
             'idle': [], 'take': [[t, 'status', True, False] for t in (*statuses, topics.MONITOR_V_TOPIC)],
             'rate_hz': 10.0, 'ready_on': [topics.MONITOR_V_TOPIC]}
@@ -155,33 +155,33 @@ def run_process(plan: dict[str, Any], anchor_ns: int, period_ns: int) -> None:
     if not unheard:
         print('ready', flush=True)
     tick = next_tick_ns(time.time_ns(), anchor, period_ns)
-    try:
-        while True:
-            delay = tick - time.time_ns()
-            if delay > 0:
-                time.sleep(delay / 1e9)
-            elif delay < -period_ns // 2:
-                counts[1] += 1
-            for topic, every, subscription in takes:
-                while True:
-                    with subscription.handle:
-                        taken = subscription.handle.take_message(subscription.msg_type, subscription.raw)
-                    if taken is None:
-                        break
-                    if unheard and topic in unheard:
-                        unheard.discard(topic)
-                        if not unheard:
-                            print('ready', flush=True)
-                    if not every:
-                        break
-            for index, publisher in enumerate(publishers):
-                msg.data = float(index)
-                publisher.publish(msg)
-            counts[0] += 1
-            tick = next_tick_ns(time.time_ns(), tick, period_ns)
-    except KeyboardInterrupt:
-        os._exit(0)  # the middleware's teardown is not part of what is measured
-
+    # SIGINT ends the loop at the next tick, never inside a take (pybind11 would turn it into an error).
+    stop: list[int] = []
+    signal.signal(signal.SIGINT, lambda _signum, _frame: stop.append(1))
+    while not stop:
+        delay = tick - time.time_ns()
+        if delay > 0:
+            time.sleep(delay / 1e9)
+        elif delay < -period_ns // 2:
+            counts[1] += 1
+        for topic, every, subscription in takes:
+            while True:
+                with subscription.handle:
+                    taken = subscription.handle.take_message(subscription.msg_type, subscription.raw)
+                if taken is None:
+                    break
+                if unheard and topic in unheard:
+                    unheard.discard(topic)
+                    if not unheard:
+                        print('ready', flush=True)
+                if not every:
+                    break
+        for index, publisher in enumerate(publishers):
+            msg.data = float(index)
+            publisher.publish(msg)
+        counts[0] += 1
+        tick = next_tick_ns(time.time_ns(), tick, period_ns)
+    os._exit(0)  # the middleware's teardown is not part of what is measured
 
 
 def thread_ticks(pid: int) -> dict[str, int] | None:

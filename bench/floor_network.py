@@ -28,7 +28,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from dds_floor_traffic import by_class, cores_between, runner_plan, thread_ticks, traffic_plan
+from bench.dds_floor_traffic import by_class, cores_between, runner_plan, thread_ticks, traffic_plan
 
 REPO = Path(__file__).resolve().parents[1]
 #: The real network's experiment [s], as bench_network.py's paper-200 case.
@@ -52,7 +52,7 @@ def _environment(domain: int) -> dict[str, str]:
                 PYTHONUNBUFFERED='1')
 
 
-def _plans(args: argparse.Namespace) -> list[dict[str, object]]:
+def _plans(args: argparse.Namespace) -> list[dict[str, Any]]:
     from ftrc_core.run_options import RunOptions
     from ftrc_core.scenario import load_scenario
 
@@ -97,7 +97,7 @@ def floor_run(args: argparse.Namespace, plans: list[dict[str, Any]], domain: int
         ready_s = time.monotonic() - spawned
         counted = {label: child.pid for label, child in children.items() if label != 'runner'}
         cores, (began, ended) = _measure(counted, time.monotonic() + args.settle, args.window,
-                                         lambda: [os.kill(pid, signal.SIGUSR1) for pid in counted.values()])
+                                         lambda: _signal_all(counted.values(), signal.SIGUSR1))
         time.sleep(0.2)  # the processes print their counts at their next tick
         for child in children.values():
             child.send_signal(signal.SIGINT)
@@ -121,6 +121,11 @@ def floor_run(args: argparse.Namespace, plans: list[dict[str, Any]], domain: int
             'late_max': max(late / max(done, 1) for done, late in ticks.values())}
 
 
+def _signal_all(pids: Any, signum: int) -> None:
+    for pid in pids:
+        os.kill(pid, signum)
+
+
 def _wait_ready(children: dict[str, subprocess.Popen[str]], timeout_s: float) -> set[str]:
     """Read each child's stdout until it printed ``ready``; the labels still waiting at the timeout."""
     selector = selectors.DefaultSelector()
@@ -130,7 +135,9 @@ def _wait_ready(children: dict[str, subprocess.Popen[str]], timeout_s: float) ->
     waiting, deadline = set(children), time.monotonic() + timeout_s
     while waiting and time.monotonic() < deadline:
         for key, _ in selector.select(timeout=0.2):
-            line = key.fileobj.readline()  # type: ignore[union-attr]
+            stream = children[key.data].stdout
+            assert stream is not None
+            line = stream.readline()
             if line.strip() == 'ready' or not line:
                 waiting.discard(key.data)
                 selector.unregister(key.fileobj)

@@ -9,20 +9,18 @@ that a topic added to the network without the floor fails here.
 from __future__ import annotations
 
 import os
-import sys
 from pathlib import Path
+from typing import Any
 
 import pytest
 
+from bench.dds_floor_traffic import by_class, cores_between, runner_plan, thread_ticks, traffic_plan
 from ftrc_core import topics
 from ftrc_core.scenario import Scenario, load_scenario
 from ftrc_core.views import RunOptions, adversary_view, agent_view, monitor_view, network_nodes
 from ftrc_ros import qos
 
 REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO / 'bench'))
-
-from dds_floor_traffic import by_class, cores_between, runner_plan, thread_ticks, traffic_plan  # noqa: E402
 
 OPTIONS = RunOptions(bag_path=Path('bag'))
 
@@ -36,8 +34,8 @@ def scenario(request: pytest.FixtureRequest) -> Scenario:
     return _scenario(request.param)
 
 
-def _views(scenario: Scenario) -> list[object]:
-    out: list[object] = []
+def _views(scenario: Scenario) -> list[Any]:
+    out: list[Any] = []
     for identity in network_nodes(scenario, OPTIONS):
         agent = identity.agents[0] if identity.agents else None
         out.append(monitor_view(scenario, OPTIONS) if agent is None
@@ -112,7 +110,9 @@ def test_cores_come_from_proc_by_thread_kind():
         pass  # keep this (the main) thread busy
     cores = cores_between(first, {'me': thread_ticks(os.getpid())}, 0.3)
     # A busy main thread shows as Python time (not all of the 0.3 s: the machine may be shared).
-    assert cores['me']['python'] > 0.02 and cores['me']['total'] >= cores['me']['python']
+    # The process and its threads are read one after the other: allow two clock ticks between them.
+    slack = 2 / os.sysconf('SC_CLK_TCK') / 0.3
+    assert cores['me']['python'] > 0.02 and cores['me']['total'] >= cores['me']['python'] - slack
     assert set(cores['me']) == {'total', 'python', 'other'}
     assert thread_ticks(2 ** 22 + 1) is None
     summed = by_class({'agent 1': {'total': 0.25}, 'agent 3': {'total': 0.5}, 'monitor': {'total': 1.0}})
