@@ -168,7 +168,9 @@ def _adversary_inputs(scenario: Scenario, raw_table: np.ndarray,
             slot_of_sender[a.agent] = len(inputs)
             inputs.append(_RemoteInput(a.agent, compile_signal(a.signal, [scenario.seed, a.agent, 0]), None))
     slots = np.full(raw_table.shape, -1, dtype=np.intp)
-    adversary_entries = np.isin(raw_table, np.asarray(scenario.adversary_ids, dtype=np.intp) - 1)
+    is_adversary = np.zeros(scenario.n + 1, dtype=bool)  # index n: the padding of short columns
+    is_adversary[np.asarray(scenario.adversary_ids, dtype=np.intp) - 1] = True
+    adversary_entries = is_adversary[raw_table]  # a lookup: np.isin sorts all n d entries
     for row, column in sorted(zip(*np.nonzero(adversary_entries), strict=True), key=lambda e: (e[1], e[0])):
         sender = int(raw_table[row, column]) + 1
         if sender in slot_of_sender:
@@ -292,7 +294,8 @@ def _run(scenario: Scenario, bank: AgentBank, remote: list[_RemoteInput], histor
     for step in range(total_steps + 1):
         now_ns = step * dt_ns
         bank.advance(now_ns)
-        x[normal_index] = bank.x
+        if history is not None or uses_heard:  # else x only carries the adversaries' own claims
+            x[normal_index] = bank.x
         t = step * dt
         world = _world(scenario, step, t, normal_index, bank.x) if groups or own_world else None
         heard = {k: x[idx] for k, idx in adversary_in.items()} if uses_heard else {}
