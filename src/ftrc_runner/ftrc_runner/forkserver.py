@@ -55,16 +55,17 @@ from dataclasses import dataclass
 from pathlib import Path
 
 #: What every node process imports: loaded once here, shared copy-on-write by every child.
-PRELOAD = ('numpy', 'yaml', 'rclpy', 'rclpy.node', 'rclpy.qos', 'rclpy.executors', 'rclpy.serialization',
-           'rclpy.experimental.events_executor', 'std_msgs.msg', 'rcl_interfaces.msg', 'rcl_interfaces.srv',
-           'rosbags.rosbag2', 'rosbags.typesys', 'rosbags.interfaces', 'ftrc_ros.node',
-           'ftrc_agent.agent_node', 'ftrc_agent.agent_host', 'ftrc_adversary.adversary_node',
-           'ftrc_monitor.monitor_node')
+PRELOAD = ('numpy', 'numpy.random', 'yaml', 'rclpy', 'rclpy.node', 'rclpy.qos', 'rclpy.executors',
+           'rclpy.serialization', 'rclpy.experimental.events_executor', 'std_msgs.msg', 'rcl_interfaces.msg',
+           'rcl_interfaces.srv', 'type_description_interfaces.srv', 'rosbags.rosbag2', 'rosbags.typesys',
+           'rosbags.interfaces', 'ftrc_ros.node', 'ftrc_agent.agent_node', 'ftrc_agent.agent_host',
+           'ftrc_adversary.adversary_node', 'ftrc_monitor.monitor_node')
 #: Message types whose C type support (shared libraries) is loaded here rather than in each child.
 TYPE_SUPPORTS = (('std_msgs.msg', ('Float64', 'Header', 'String')),
                  ('rcl_interfaces.msg', ('Log', 'ParameterEvent', 'ParameterDescriptor')),
                  ('rcl_interfaces.srv', ('DescribeParameters', 'GetParameters', 'GetParameterTypes',
-                                         'ListParameters', 'SetParameters', 'SetParametersAtomically')))
+                                         'ListParameters', 'SetParameters', 'SetParametersAtomically')),
+                 ('type_description_interfaces.srv', ('GetTypeDescription',)))
 #: Thread pools of numerical libraries, kept at one thread so that importing numpy starts none.
 SINGLE_THREAD_ENV = {'OPENBLAS_NUM_THREADS': '1', 'OMP_NUM_THREADS': '1', 'MKL_NUM_THREADS': '1',
                      'NUMEXPR_NUM_THREADS': '1'}

@@ -196,7 +196,7 @@ def _discover(run: _Run) -> float:
             if time.monotonic() > deadline:
                 raise RunFailed(f'discovery did not finish within {run.plan.request.discovery_timeout_s:g} '
                                 f's; {run.book.failure()}')
-            run.listen(0.2)
+            run.listen(0.05)  # a status is stamped when its window ends: keep the window short
             if run.died:
                 first = run.died[0]
                 raise RunFailed(f'{first.label} died before the network was connected; see {first.log}')
