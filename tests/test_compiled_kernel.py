@@ -16,7 +16,9 @@ import pytest
 import yaml
 
 from ftrc_core import compiled
+from ftrc_core.bank import euler_step
 from ftrc_core.batch import simulate_batch
+from ftrc_core.gfunctions import make_g
 from ftrc_core.kernels import reference_sums
 from ftrc_core.networks import MAX_WIDTH, sorting_network
 from ftrc_core.protocol import DBL_MAX, GatherTable, Protocol, control_inputs_gathered
@@ -85,6 +87,28 @@ def test_the_inputs_are_the_numpy_paths_with_any_dead_zone(protocol, deadband):
             assert compiled_dropped.tolist() == numpy_dropped.tolist()
 
 
+@pytest.mark.parametrize('g', ['paper', 'identity', {'polynomial': [1.0, 2.0, 0.0, 0.5]},
+                               {'affine': {'slope': 3.0, 'offset': -1.0}}, {'tanh': {'scale': 20.0}}])
+@pytest.mark.parametrize('ftrc', [True, False])
+def test_the_compiled_euler_step_and_wire_values_are_numpys(g, ftrc):
+    kernel, rng = compiled.load(), np.random.default_rng(11)
+    function = make_g(g)
+    lead_first = compiled.wire_polynomial(ftrc, function)
+    if lead_first is None:  # a g that is not a polynomial: the bank leaves it to numpy
+        assert ftrc and not function.is_polynomial
+        return
+    for steps in (1, 2, 3):
+        x0, u = hard_values(rng, 999), np.where(rng.random(999) < 0.8, rng.choice([-10.0, 0.0, 10.0], 999),
+                                                hard_values(rng, 999))
+        expected_x = x0.copy()
+        with np.errstate(all='ignore'):  # huge and non-finite states overflow, as they may
+            euler_step(expected_x, u, 0.01, steps)
+            expected_wire = function(expected_x) if ftrc else expected_x
+        x, wire = x0.copy(), np.empty(999)
+        kernel.integrate(x, u, 0.01 * steps, lead_first, wire)
+        assert bits(x) == bits(expected_x) and bits(wire) == bits(expected_wire)
+
+
 def test_the_kernel_refuses_what_it_cannot_take():
     kernel, values = compiled.load(), np.zeros(4)
     out, own = np.empty(2), np.zeros(2)
@@ -96,6 +120,8 @@ def test_the_kernel_refuses_what_it_cannot_take():
         kernel.sums(values, np.zeros((2, 2), dtype=np.int32), np.zeros(4)[::2], 0, ((0, 1),), out, None)
     with pytest.raises(ValueError, match='indices must be int32'):
         kernel.sums(values, np.zeros((2, 2), dtype=np.intp), own, 0, ((0, 1),), out, None)
+    with pytest.raises(ValueError, match='x, u and wire must have one shape'):
+        kernel.integrate(np.zeros(3), np.zeros(2), 0.1, np.zeros(0), np.zeros(3))
 
 
 def test_the_environment_chooses_the_kernel(monkeypatch):
@@ -150,6 +176,7 @@ def runs_with_each_kernel(monkeypatch, run):
 @pytest.mark.parametrize('changes', [
     {},
     {'deadband': 0.05},
+    {'g': {'tanh': {'scale': 20.0}}},
     {'protocol': 'arcp', 'g': 'identity'},
     {'protocol': 'linear', 'g': 'identity'},
     {'adversaries': [{'agent': 2, 'kind': 'byzantine',

@@ -191,3 +191,18 @@ int ftrc_gathered_sums(const double *values, const int32_t *table, int64_t strid
     }
     return 0;
 }
+
+/* The bank's Euler step and wire values, the operations of bank.euler_step and PolynomialG.__call__:
+ * x[i] = x[i] + u[i] * factor (factor = dt steps, one product and one sum as numpy does them), then
+ * wire[i] = Horner's rule on the new x[i] from the leading coefficient, r = r * x + c term by term
+ * (`lead_first`, `terms` coefficients, leading first), or wire[i] = x[i] when terms is 0. */
+void ftrc_integrate(double *x, const double *u, int64_t m, double factor, const double *lead_first,
+                    int64_t terms, double *wire) {
+    for (int64_t i = 0; i < m; i++) {
+        double xi = x[i] + u[i] * factor;
+        x[i] = xi;
+        double r = terms ? lead_first[0] : xi;
+        for (int64_t t = 1; t < terms; t++) r = r * xi + lead_first[t];
+        wire[i] = r;
+    }
+}

@@ -48,7 +48,7 @@ from typing import TYPE_CHECKING, Self
 
 import numpy as np
 
-from .compiled import choose, kernel_name
+from .compiled import choose, kernel_name, wire_polynomial
 from .gfunctions import GFunction
 from .protocol import GatherTable, Protocol, control_inputs_gathered
 from .timing import StepClock
@@ -232,19 +232,16 @@ class AgentBank:
         self.stale_after_ns = stale_after_ns
         self._x = np.array(initial_states, dtype=np.float64).reshape(-1)
         self._check(m, table, remote_inputs)
-        self._r = remote_inputs
+        self._r = r = remote_inputs
         self._table = np.asarray(table, dtype=np.intp)
-        self._u = np.zeros(m)
-        self._delta = np.empty(m)
-        self._inputs = np.full(remote_inputs + m + 1, np.nan)
-        self._wire = self._inputs[remote_inputs:remote_inputs + m]
+        self._u, self._delta = np.zeros(m), np.empty(m)
+        self._inputs = np.full(r + m + 1, np.nan)
+        self._wire = self._inputs[r:r + m]
         np.copyto(self._wire, law.wire(self._x))
-        self._remote = np.full(remote_inputs, np.nan)
-        self._heard = np.full(remote_inputs, NEVER_NS, dtype=np.int64)
-        self._stale_flags = np.zeros(remote_inputs + m + 1, dtype=bool)
-        self._padding = (self._table == remote_inputs + m).sum(axis=0).astype(np.int64)
-        self._non_finite = np.zeros(m, dtype=np.int64)
-        self._stale = np.zeros(m, dtype=np.int64)
+        self._remote, self._heard = np.full(r, np.nan), np.full(r, NEVER_NS, dtype=np.int64)
+        self._stale_flags = np.zeros(r + m + 1, dtype=bool)
+        self._padding = (self._table == r + m).sum(axis=0).astype(np.int64)
+        self._non_finite, self._stale = np.zeros(m, dtype=np.int64), np.zeros(m, dtype=np.int64)
         self.updates = 0
         self.clock: StepClock | None = None
         self.start_ns: int | None = None
@@ -253,6 +250,7 @@ class AgentBank:
         self._chunks = [(int(lo), int(hi), GatherTable(self._table[:, lo:hi], remote_inputs + m + 1))
                         for lo, hi in itertools.pairwise(bounds) if hi > lo]
         self._kernel = choose(m, self._table.shape[0])
+        self._horner = wire_polynomial(law.protocol is Protocol.FTRC, law.g) if self._kernel else None
         self._pool = ThreadPoolExecutor(len(self._chunks) - 1) if len(self._chunks) > 1 else None
 
     def _check(self, m: int, table: np.ndarray, remote_inputs: int) -> None:
@@ -320,8 +318,12 @@ class AgentBank:
         return steps
 
     def _integrate(self, lo: int, hi: int, steps: int) -> None:
-        euler_step(self._x[lo:hi], self._u[lo:hi], self.dt_s, steps, self._delta[lo:hi])
-        np.copyto(self._wire[lo:hi], self.law.wire(self._x[lo:hi]))
+        x, u, wire = self._x[lo:hi], self._u[lo:hi], self._wire[lo:hi]
+        if self._kernel is not None and self._horner is not None:
+            self._kernel.integrate(x, u, self.dt_s * steps, self._horner, wire)  # the same operations
+        else:
+            euler_step(x, u, self.dt_s, steps, self._delta[lo:hi])
+            np.copyto(wire, self.law.wire(x))
 
     def update(self, now_ns: int) -> np.ndarray:
         """New inputs from the fresh remote inputs and this tick's wire values (in the experiment only)."""

@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .gfunctions import GFunction, PolynomialG
 from .networks import Network
 
 #: Fewest agents in a bank for the compiled path (smaller banks keep the numpy reference paths).
@@ -64,6 +65,7 @@ class CompiledSums:
     path: Path
     max_rows: int
     function: ctypes._NamedFuncPointer
+    integrator: ctypes._NamedFuncPointer
 
     def sums(self, values: np.ndarray, indices: np.ndarray, own: np.ndarray, cut: int, network: Network,
              out: np.ndarray, dropped: np.ndarray | None, *, mode: int = SUMS, alpha: float = 1.0,
@@ -101,6 +103,26 @@ class CompiledSums:
                              'the width)')
 
 
+    def integrate(self, x: np.ndarray, u: np.ndarray, factor: float, lead_first: np.ndarray,
+                  wire: np.ndarray) -> None:
+        """``x += u factor`` in place, then ``wire`` = the polynomial ``lead_first`` (leading coefficient
+        first; empty: the identity, ``wire = x``) of the new ``x``, by Horner's rule.
+
+        The operations of :func:`ftrc_core.bank.euler_step` and of
+        :class:`ftrc_core.gfunctions.PolynomialG` (one product and one sum
+        per term, no fused multiply-add), so the same bits.  All arrays
+        contiguous float64, ``x``, ``u`` and ``wire`` of one shape ``(m,)``.
+        """
+        for name, array in (('x', x), ('u', u), ('lead_first', lead_first), ('wire', wire)):
+            if array.dtype != np.float64 or not array.flags.c_contiguous or array.ndim != 1:
+                raise ValueError(f'{name} must be a contiguous float64 vector, got {array.dtype} '
+                                 f'{array.shape}')
+        if u.shape != x.shape or wire.shape != x.shape:
+            raise ValueError(f'x, u and wire must have one shape, got {x.shape}, {u.shape}, {wire.shape}')
+        self.integrator(x.ctypes.data, u.ctypes.data, x.size, factor, lead_first.ctypes.data, lead_first.size,
+                        wire.ctypes.data)
+
+
 def library_path() -> Path | None:
     """The built library beside this module (``_sums`` + an extension suffix), None if not built."""
     here = Path(__file__).parent
@@ -124,7 +146,7 @@ def load() -> CompiledSums:
         library.ftrc_sums_digest.restype = ctypes.c_char_p
         abi, max_rows, digest = (library.ftrc_sums_abi(), library.ftrc_sums_max_rows(),
                                  library.ftrc_sums_digest() or b'')
-        function = library.ftrc_gathered_sums
+        function, integrator = library.ftrc_gathered_sums, library.ftrc_integrate
     except (OSError, AttributeError) as error:
         raise KernelUnavailable(f'the compiled kernel {path} does not load: {error}') from error
     if abi != ABI:
@@ -135,7 +157,9 @@ def load() -> CompiledSums:
                                 '(pip install -e src/ftrc_core, or make setup)')
     function.restype = ctypes.c_int
     function.argtypes = [_P, _P, _I, _P, _I, _I, _I, _I, ctypes.c_double, ctypes.c_double, _P, _I, _P, _P]
-    return CompiledSums(path, int(max_rows), function)
+    integrator.restype = None
+    integrator.argtypes = [_P, _P, _I, ctypes.c_double, _P, _I, _P]
+    return CompiledSums(path, int(max_rows), function, integrator)
 
 
 def choose(agents: int, width: int) -> CompiledSums | None:
@@ -163,6 +187,19 @@ def choose(agents: int, width: int) -> CompiledSums | None:
                                     f'not {width}')
         return None
     return kernel
+
+
+def wire_polynomial(ftrc: bool, g: GFunction) -> np.ndarray | None:
+    """The wire values' polynomial for :meth:`CompiledSums.integrate`, leading coefficient first.
+
+    Empty when the wire is the state itself (``ftrc`` False: ARC-P and linear
+    consensus send x); g's coefficients when it is a
+    :class:`~ftrc_core.gfunctions.PolynomialG` (whose ``__call__`` is the same
+    Horner's rule); None for any other g, which numpy evaluates.
+    """
+    if not ftrc:
+        return np.zeros(0)
+    return np.array(g.terms[::-1], dtype=np.float64) if isinstance(g, PolynomialG) else None
 
 
 def kernel_name(kernel: CompiledSums | None) -> str:
