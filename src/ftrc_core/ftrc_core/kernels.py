@@ -61,8 +61,12 @@ the rows in order.  After rule (a) every value is finite, so the network
 orders them as ``numpy.sort`` does up to the signs of zeros, and the sum
 is the reference's up to the sign of a zero result (the argument of the
 sorted path), which rule (e) removes; a dead zone compares ``|s|``, the
-same for both zeros.  The C is compiled without ``-ffast-math`` and without
-contraction, so every operation is the IEEE one written.
+same for both zeros.  Rules (f) and (e) and eq. (3) follow in C as
+``protocol`` applies them (``input = alpha sign(s)``, or ``s``, plus 0.0).
+The C is compiled without ``-ffast-math`` and without contraction, so every
+operation is the IEEE one written.  It takes no certificate: after the
+gather, a step's time is memory traffic (the table is read as int32), not
+comparators.
 """
 
 from __future__ import annotations

@@ -93,7 +93,8 @@ PARALLEL_MIN_AGENTS = 20_000
 def default_workers(normal_agents: int) -> int:
     """Threads for a run of ``normal_agents``: up to 2 (or ``$FTRC_SIM_WORKERS``) for large runs.
 
-    numpy releases the GIL in ``take``, ``sort`` and the ufuncs the control law uses, so the
+    numpy releases the GIL in ``take``, ``sort`` and the ufuncs the control law uses, and ctypes
+    during the compiled kernel (:mod:`ftrc_core.compiled`), so the
     agents' columns split across threads run in parallel; the result is identical (every
     column is computed by the same operations whatever the chunking, numeric contract (b) of
     :mod:`ftrc_core.protocol`).
