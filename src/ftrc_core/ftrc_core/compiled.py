@@ -20,13 +20,12 @@ running old code.
 
 from __future__ import annotations
 
-import ctypes
-import hashlib
 import importlib.machinery
 import os
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -42,8 +41,9 @@ ABI = 1
 #: ``mode`` of :meth:`CompiledSums.sums`: the sums, FTRC's inputs, the sums as inputs (ARC-P, linear).
 SUMS, FTRC_INPUTS, SUM_INPUTS = 0, 1, 2
 _CHOICES = ('auto', 'numpy', 'compiled')
-_P = ctypes.c_void_p
-_I = ctypes.c_int64
+
+if TYPE_CHECKING:
+    import ctypes
 
 
 class KernelUnavailable(RuntimeError):
@@ -135,14 +135,18 @@ def library_path() -> Path | None:
 
 def load() -> CompiledSums:
     """Load the library and check it is current; :class:`KernelUnavailable` naming the reason if not."""
+    import ctypes  # here, not at import: a node (a bank of 1) never loads the library
+    import hashlib
+
+    p, i, f = ctypes.c_void_p, ctypes.c_int64, ctypes.c_double
     path = library_path()
     if path is None:
         raise KernelUnavailable('the compiled kernel is not built (build it: pip install -e src/ftrc_core, '
                                 'or make setup)')
     try:
         library = ctypes.CDLL(str(path))
-        library.ftrc_sums_abi.restype = _I
-        library.ftrc_sums_max_rows.restype = _I
+        library.ftrc_sums_abi.restype = i
+        library.ftrc_sums_max_rows.restype = i
         library.ftrc_sums_digest.restype = ctypes.c_char_p
         abi, max_rows, digest = (library.ftrc_sums_abi(), library.ftrc_sums_max_rows(),
                                  library.ftrc_sums_digest() or b'')
@@ -156,9 +160,9 @@ def load() -> CompiledSums:
         raise KernelUnavailable(f'the compiled kernel {path} is older than {source.name}: rebuild it '
                                 '(pip install -e src/ftrc_core, or make setup)')
     function.restype = ctypes.c_int
-    function.argtypes = [_P, _P, _I, _P, _I, _I, _I, _I, ctypes.c_double, ctypes.c_double, _P, _I, _P, _P]
+    function.argtypes = [p, p, i, p, i, i, i, i, f, f, p, i, p, p]
     integrator.restype = None
-    integrator.argtypes = [_P, _P, _I, ctypes.c_double, _P, _I, _P]
+    integrator.argtypes = [p, p, i, f, p, i, p]
     return CompiledSums(path, int(max_rows), function, integrator)
 
 
