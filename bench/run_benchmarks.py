@@ -133,13 +133,60 @@ def floor_table(rows: list[Row]) -> str:
              'of which Python thread / Fast DDS threads | per tick: takes / publish [us] | '
              'one-hop p50 / p99 [ms] |',
              '|---|---|---|---|---|---|---|---|']
-    for row in rows:
+    for row in (r.get('agents_floor', r) for r in rows if 'agents_floor' in r or 'traffic' not in r):
         lines.append(f"| {row['processes']} | {row['in_degree']} | {row['rate_hz']:g} | "
                      f"{row['cpu_cores_total']:.2f} | "
                      f"{row['cpu_cores_per_process']:.3f} | {row['python_thread_cores_per_process']:.3f} / "
                      f"{row['dds_threads_cores_per_process']:.3f} | {row['take_us_per_tick']:.0f} / "
                      f"{row['publish_us_per_tick']:.0f} | {_f(row['hop_p50_ms'], '.2f')} / "
                      f"{_f(row['hop_p99_ms'], '.2f')} |")
+    for row in (r for r in rows if r.get('traffic') == 'network'):
+        lines += network_floor_lines(row)
+    return '\n'.join(lines)
+
+
+def _by_class(side: Row) -> str:
+    classes = side.get('by_class', {})
+    return ' / '.join(_f(classes.get(c, {}).get('total'), '.2f') for c in ('agent', 'adversary', 'monitor'))
+
+
+def network_floor_lines(row: Row) -> list[str]:
+    """The floor of the network's exact traffic against the real network, run by run."""
+    lines = ['', "The floor of the network's exact traffic (`--traffic network`) and the real paper "
+             'network, interleaved:', '',
+             '| pair | floor [cores] (agents / adversaries / monitor) | network [cores] (same) | '
+             "agents' median rate floor / network [Hz] | ratio |", '|---|---|---|---|---|']
+    for k, pair in enumerate(row['runs'], 1):
+        floor, net = pair.get('floor', {}), pair.get('network', {})
+        if 'error' in floor or 'error' in net:
+            lines.append(f"| {k} | {floor.get('error', '')} | {net.get('error', '')} | | |")
+            continue
+        rates = (f"{_f(floor.get('agent_rate_median_hz'), '.0f')} / "
+                 f"{_f(net.get('agent_rate_median_hz'), '.0f')}")
+        lines.append(f"| {k} | {floor['cores']:.2f} ({_by_class(floor)}) | {net['cores']:.2f} "
+                     f"({_by_class(net)}) | {rates} | {net['cores'] / floor['cores']:.2f} |")
+    saturated = 'saturated (an agent below 95% of the rate)' if row.get('saturated') else 'not saturated'
+    lines.append(f"\nMedians: floor {row['floor_cores']:.2f} cores, network {row['network_cores']:.2f} "
+                 f"cores, {row['ratio']:.2f}x; per agent tick {row['ratio_per_tick']:.2f}x; {saturated}; "
+                 f"load average {_f(row.get('load_1min'), '.1f')}.")
+    return lines
+
+
+def startup_table(rows: list[Row]) -> str:
+    """Start-up of the paper network per mode: discovery, first status, memory (medians and runs)."""
+    lines = ['| start | runs | discovery [s] median (runs) | first status [s] median | '
+             'launch to connected [s] | PSS / RSS total [MiB] median | zygote PSS [MiB] | verdicts |',
+             '|---|---|---|---|---|---|---|---|']
+    for row in rows:
+        for mode, m in row['modes'].items():
+            runs = ', '.join(f'{s:.2f}' for s in m['discovery_s'])
+            failed = f", {len(m['failed'])} failed" if m.get('failed') else ''
+            lines.append(f"| {mode} | {m['runs']}{failed} | {_f(m['discovery_median_s'], '.2f')} ({runs}) | "
+                         f"{_f(m.get('first_status_min_s_median'), '.2f')} | "
+                         f"{_f(m.get('launch_to_connected_s_median'), '.2f')} | "
+                         f"{_f(m.get('pss_mib_median'), '.0f')} / {_f(m.get('rss_mib_median'), '.0f')} | "
+                         f"{_f(m.get('zygote_pss_mib_median'), '.0f')} | "
+                         f"{'; '.join(m.get('verdicts', []))} |")
     return '\n'.join(lines)
 
 
@@ -149,8 +196,10 @@ BENCHMARKS: dict[str, tuple[Callable[[], list[Row]], Callable[[list[Row]], str],
                    '.venv/bin/python bench/bench_robustness.py'),
     'simulator': (lambda: run_json_lines('bench_simulator.py'), simulator_table,
                   '.venv/bin/python bench/bench_simulator.py'),
-    'floor': (lambda: run_json_lines('bench_dds_floor.py'), floor_table,
-              '.venv/bin/python bench/bench_dds_floor.py'),
+    'floor': (lambda: run_json_lines('bench_dds_floor.py', '--traffic', 'all'), floor_table,
+              '.venv/bin/python bench/bench_dds_floor.py --traffic all'),
+    'startup': (lambda: run_json_lines('bench_startup.py'), startup_table,
+                '.venv/bin/python bench/bench_startup.py'),
     'network': (lambda: run_json_lines('bench_network.py'), network_table,
                 '.venv/bin/python bench/bench_network.py'),
     'robustness-scan': (lambda: run_json_lines('bench_robustness.py', '--scan', timeout_s=3 * 3600),
@@ -158,7 +207,7 @@ BENCHMARKS: dict[str, tuple[Callable[[], list[Row]], Callable[[list[Row]], str],
                         '.venv/bin/python bench/bench_robustness.py --scan'),
 }
 #: What `make bench` runs; the scan takes tens of minutes and is its own target (`make bench-scan`).
-DEFAULT = ('robustness', 'simulator', 'floor', 'network')
+DEFAULT = ('robustness', 'simulator', 'startup', 'floor', 'network')
 
 
 def replace_section(text: str, name: str, body: str) -> str:

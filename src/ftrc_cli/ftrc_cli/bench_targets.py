@@ -160,18 +160,20 @@ def _startup_target(t: Targets) -> None:
         return
 
     def runs(mode: Row) -> str:
-        return ', '.join(format(float(s), '.2f') for s in mode['discovery_s'])
+        failed = f"; {len(mode['failed'])} runs failed" if mode.get('failed') else ''
+        return ', '.join(format(float(s), '.2f') for s in mode['discovery_s']) + failed
     base = '' if old is None else (f"; baseline (a fresh interpreter per node, same run): median "
-                                   f"{float(old['discovery_median_s']):.2f} s ({runs(old)})")
-    median = float(new['discovery_median_s'])
-    t.add(f"1. start-up: paper network (16 processes) discovered < 2 s, median of {len(new['discovery_s'])}",
-          f"fork server: median {median:.2f} s ({runs(new)}){base}", median < 2.0)
-    pss = float(new['pss_mib'])
-    base = '' if old is None else (f"; baseline {float(old['pss_mib']):.0f} MiB PSS, "
-                                   f"{float(old['rss_mib']):.0f} MiB RSS")
-    t.add('... proportional set size of the whole network < 400 MiB (one OS process per node)',
-          f"fork server: {pss:.0f} MiB PSS ({float(new['rss_mib']):.0f} MiB RSS), fork server included{base}",
-          pss < 400.0)
+                                   f"{_f(old['discovery_median_s'], '.2f')} s ({runs(old)})")
+    median = new['discovery_median_s']
+    t.add(f"1. start-up: paper network (16 processes) discovered < 2 s, median of {new['runs']}",
+          f"fork server: median {_f(median, '.2f')} s ({runs(new)}){base}",
+          median is not None and not new.get('failed') and float(median) < 2.0)
+    pss = new['pss_mib_median']
+    base = '' if old is None else (f"; baseline {_f(old['pss_mib_median'], '.0f')} MiB PSS, "
+                                   f"{_f(old['rss_mib_median'], '.0f')} MiB RSS")
+    t.add('... proportional set size of the whole network < 400 MiB (one OS process per node), median',
+          f"fork server: {_f(pss, '.0f')} MiB PSS ({_f(new['rss_mib_median'], '.0f')} MiB RSS), the zygote "
+          f"included{base}", pss is not None and float(pss) < 400.0)
 
 
 def _simulator_target(t: Targets) -> None:
@@ -211,9 +213,15 @@ def _floor_target(t: Targets) -> None:
         return
     row = rows[-1]
     ratio = float(row['ratio'])
+    # Saturated, the network runs below its rate and its cores are the machine's: equal cores then say
+    # nothing, and the cost per agent tick is the figure that still compares.
+    per_tick = float(row['ratio_per_tick'])
+    saturated = f'; saturated (an agent below 95% of 200 Hz): per agent tick {per_tick:.2f}x' if row.get(
+        'saturated') else ''
     t.add('4. paper network, a process per node, 200 Hz: CPU <= 1.25x the floor of its exact traffic',
           f"network {float(row['network_cores']):.2f} cores against the floor's "
-          f"{float(row['floor_cores']):.2f} (same run): {ratio:.2f}x", ratio <= 1.25)
+          f"{float(row['floor_cores']):.2f} (medians of {len(row['runs'])} interleaved pairs): "
+          f"{ratio:.2f}x{saturated}", ratio <= 1.25 and not row.get('saturated'))
 
 
 def _largest_target(t: Targets) -> None:
