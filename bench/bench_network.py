@@ -55,6 +55,7 @@ import sys
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -121,11 +122,17 @@ def run(case: Case, domain: int) -> dict[str, object]:
         summary = json.loads(summary_path.read_text())
         monitor_path = out / 'monitor_summary.json'
         monitor = json.loads(monitor_path.read_text()) if monitor_path.exists() else {}
+    row.update(_figures(summary, monitor))
+    return row
+
+
+def _figures(summary: dict[str, Any], monitor: dict[str, Any]) -> dict[str, object]:
+    """A row's figures from the run's summary.json and the monitor's monitor_summary.json."""
     rates = [float(v) for v in summary['achieved_rate_hz'].values() if v is not None]
     lates = [float(v) for v in summary['late_tick_fraction'].values() if v is not None]
     resources = summary['resources']
     agent_rss = [v for k, v in resources['rss_mib_by_process'].items() if k.startswith('agent')]
-    row.update({
+    return {
         'processes': summary['processes'],
         'agents_reporting': summary['agents_reporting'],
         'rate_min_hz': min(rates) if rates else None,
@@ -160,8 +167,7 @@ def run(case: Case, domain: int) -> dict[str, object]:
         'v_final': summary['v_final'],
         'simulated_v_final': summary['simulated']['v_final'],
         'invariant_held': summary['invariant_held'],
-    })
-    return row
+    }
 
 
 def main(argv: list[str] | None = None) -> int:

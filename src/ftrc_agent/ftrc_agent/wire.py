@@ -28,7 +28,7 @@ from ftrc_core import topics
 from ftrc_core.observer import pack_states
 
 
-def _byte_order(encapsulation: bytes) -> str:
+def _byte_order(encapsulation: bytes | bytearray) -> str:
     """numpy's byte order of a CDR encapsulation header (its second byte: 1 little, 0 big endian)."""
     return '<' if encapsulation[1] == 1 else '>'
 
