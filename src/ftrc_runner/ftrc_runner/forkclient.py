@@ -160,9 +160,12 @@ class ForkServer:
             self.ready_s, self.preload_s = time.monotonic(), float(str(reply.get('preload_s', 'nan')))
         return time.monotonic() - began
 
-    def spawn(self, module: str, args: Sequence[str], log: IO[bytes], *, cwd: Path, name: str,
-              command: Sequence[str]) -> ForkedProcess:
-        """Fork ``python -m module *args`` in ``cwd`` with its output to ``log``; ``command`` as shown."""
+    def request(self, module: str, args: Sequence[str], log: IO[bytes], *, cwd: Path, name: str) -> None:
+        """Ask for ``python -m module *args`` in ``cwd``, output to ``log``; :meth:`collect` gets the child.
+
+        Requests are answered in order: asking for every node before collecting
+        any lets the zygote fork them back to back.
+        """
         if self.retired:
             raise ForkServerError('the fork server has retired: it forks no more')
         self.wait_ready()
@@ -171,6 +174,9 @@ class ForkServer:
             socket.send_fds(self._sock, [json.dumps(request).encode()], [log.fileno()])
         except OSError as err:
             raise ForkServerError(f'the fork server (pid {self.process.pid}) is gone: {err}') from None
+
+    def collect(self, command: Sequence[str]) -> ForkedProcess:
+        """The child of the oldest request not collected yet (``command``: how it is shown)."""
         pid = int(str(self._reply(30.0)['started']))
         child = self._children[pid] = ForkedProcess(self, pid, command)
         if pid in self._early:

@@ -147,8 +147,10 @@ def quiesce_lttng(timeout_s: float = QUIESCE_TIMEOUT_S) -> int:
     session daemon.  ``lttng_ust_exit`` (its own destructor, exported) tells them
     to quit; a wake-up on those futexes lets them see it.  The wake-up also
     reaches other processes' waiting listeners, which find no daemon and wait
-    again, as they do whenever a daemon starts.  Without the threads nothing
-    here is traceable by LTTng: runs that need ros2_tracing use ``--start spawn``.
+    again, as they do whenever a daemon starts.  Each thread leaves the socket
+    of its last, failed, connection attempt open (LTTng's own destructor closes
+    it at exit, so it stays).  Without the threads nothing here is traceable
+    by LTTng: runs that need ros2_tracing use ``--start spawn``.
     """
     maps = [line.split()[-1] for line in Path('/proc/self/maps').read_text().splitlines() if '/' in line]
     library = next((p for p in maps if '/liblttng-ust-' in p and 'tracepoint' not in p), None)

@@ -156,16 +156,18 @@ def _spawn(run: _Run, scenario_file: Path) -> None:
     if zygote is not None:  # the pre-started parent: the first fork is the first spawn
         run.line.spawning(0, len(plan.nodes), 0.0)
         waited_s = zygote.wait_ready()
-    run.book = DiscoveryBook(plan.expected, time.monotonic())  # discovery is timed from the first spawn
-    processes: list[dict[str, object]] = []
+    starts = []
     for identity in plan.nodes:
         params = output.write_params(run.out, identity, node_parameters(identity, run.options,
                                                                         scenario_file=str(scenario_file)))
-        name = node_name(identity)
-        child = run.supervisor.spawn(output.process_label(identity),
-                                     output.node_command(plan.request.python, identity, params),
-                                     run.out / 'logs' / f'{name}.log')
-        processes.append({'label': child.label, 'node': name, 'pid': child.pid, 'log': str(child.log_path)})
+        command = output.node_command(plan.request.python, identity, params)
+        log = run.out / 'logs' / f'{node_name(identity)}.log'
+        starts.append((output.process_label(identity), command, log))
+    run.book = DiscoveryBook(plan.expected, time.monotonic())  # discovery is timed from the first spawn
+    processes: list[dict[str, object]] = []
+    for identity, child in zip(plan.nodes, run.supervisor.spawn_all(starts), strict=True):
+        processes.append({'label': child.label, 'node': node_name(identity), 'pid': child.pid,
+                          'log': str(child.log_path)})
         run.line.spawning(len(processes), len(plan.nodes), time.monotonic() - run.book.began_s)
     run.line.close()  # what follows on lines of its own
     if (port := plan.request.foxglove_port) is not None:  # last: it must not delay the network's start-up

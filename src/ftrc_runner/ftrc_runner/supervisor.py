@@ -150,21 +150,33 @@ class Supervisor:
         ForkServerError
             The zygote refused (not fork-safe) or is gone.
         """
-        log_path.parent.mkdir(parents=True, exist_ok=True)
-        module = None if self.zygote is None or self.zygote.retired else forkable(command, sys.executable)
-        with log_path.open('wb') as log:
+        return self.spawn_all([(label, command, log_path)])[0]
+
+    def spawn_all(self, items: Sequence[tuple[str, Sequence[str], Path]]) -> list[Child]:
+        """:meth:`spawn` each ``(label, command, log_path)``; forks are all asked for, then collected."""
+        zygote = None if self.zygote is None or self.zygote.retired else self.zygote
+        forked = []
+        for label, command, log_path in items:
+            log_path.parent.mkdir(parents=True, exist_ok=True)
+            module = forkable(command, sys.executable)
+            forked.append(zygote is not None and module is not None)
+            if zygote is not None and module is not None:
+                with log_path.open('wb') as log:  # the zygote holds its own copy once it is sent
+                    zygote.request(module, command[3:], log, cwd=self._cwd, name=label.replace(' ', '_'))
+        children = []
+        for (label, command, log_path), fork in zip(items, forked, strict=True):
             process: subprocess.Popen[bytes] | ForkedProcess
-            if self.zygote is not None and module is not None:  # module is None once it retired
-                process = self.zygote.spawn(module, command[3:], log, cwd=self._cwd,
-                                            name=label.replace(' ', '_'), command=command)
+            if zygote is not None and fork:
+                process = zygote.collect(command)
             else:
-                process = subprocess.Popen(
-                    list(command), stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
-                    env=self._env, cwd=self._cwd, start_new_session=True,
-                    preexec_fn=self._preexec)  # noqa: PLW1509 - it only calls prctl and getppid
-        child = Child(label, process, log_path)
-        self.children.append(child)
-        return child
+                with log_path.open('wb') as log:
+                    process = subprocess.Popen(
+                        list(command), stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
+                        env=self._env, cwd=self._cwd, start_new_session=True,
+                        preexec_fn=self._preexec)  # noqa: PLW1509 - it only calls prctl and getppid
+            children.append(Child(label, process, log_path))
+        self.children.extend(children)
+        return children
 
     def all_started(self) -> None:
         """Every process of the run is started: the zygote (if any) retires; later spawns exec."""
