@@ -71,13 +71,14 @@ def in_neighbour_index(graph: Digraph, agents: tuple[int, ...]) -> np.ndarray:
 
     Missing entries point at index ``n``, a slot that always holds NaN.
     """
-    rows = [graph.in_of(i) for i in agents]
-    degrees = np.fromiter(map(len, rows), dtype=np.intp, count=len(rows))
-    d_max = int(degrees.max()) if len(rows) else 0
+    in_lists = graph.in_neighbours
+    rows = [in_lists[i - 1] for i in agents]
+    d_max = max(map(len, rows), default=0)
     table = np.full((d_max, len(agents)), graph.n, dtype=np.intp)
-    if len(rows) and (degrees == d_max).all():
-        # Regular in-degree (circulants, complete graphs): one flat read, no Python per agent.
-        flat = np.fromiter(itertools.chain.from_iterable(rows), dtype=np.intp, count=len(rows) * d_max)
+    flat = np.fromiter(itertools.chain.from_iterable(rows), dtype=np.intp)
+    if rows and flat.size == len(rows) * d_max:
+        # Regular in-degree (circulants, complete graphs; no row is longer than d_max, so the count
+        # says every row has d_max): one flat read, no Python per agent.
         table[:] = flat.reshape(len(rows), d_max).T - 1
         return table
     for column, row in enumerate(rows):
