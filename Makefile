@@ -20,8 +20,9 @@ PYTEST_ARGS ?=
 
 setup: $(VENV_STAMP) $(WS_STAMP)
 
-# The venv: CPython 3.12 (the Jazzy wheels need it), pinned dependencies, every package editable.
-$(VENV_STAMP): $(LOCK) $(SETUP_FILES) scripts/find_python312.sh
+# The venv: CPython 3.12 (the Jazzy wheels need it), pinned dependencies, every package editable
+# (ftrc_core compiles its input kernel, _sums.c, at install: a changed source reinstalls it).
+$(VENV_STAMP): $(LOCK) $(SETUP_FILES) scripts/find_python312.sh src/ftrc_core/ftrc_core/_sums.c
 	@set -e; \
 	if [ ! -x $(PY) ] || ! $(PY) -c 'import sys; sys.exit(sys.version_info[:2] != (3, 12))' 2>/dev/null; then \
 	  python312=$$(scripts/find_python312.sh); \
