@@ -34,6 +34,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import statistics
 import subprocess
 import sys
@@ -99,8 +100,11 @@ def sample_memory(out: Path, process: subprocess.Popen[str]) -> dict[str, float]
             'node_processes_sampled': float(sum(1 for p, _ in node_mem if p > 0))}
 
 
-def run_once(mode: str, domain: int, duration_s: float) -> dict[str, object]:
-    """One run of the paper network with ``--start mode``; its start-up figures, memory and verdict."""
+def run_once(mode: str, domain: int, duration_s: float, keep: Path | None = None) -> dict[str, object]:
+    """One run of the paper network with ``--start mode``; its start-up figures, memory and verdict.
+
+    A run judged unlike the simulator is copied into ``keep`` (its path in ``kept``).
+    """
     with tempfile.TemporaryDirectory(prefix='ftrc-bench-startup-') as tmp:
         out = Path(tmp) / 'run'
         command = [sys.executable, str(REPO / 'scripts' / 'run_network.py'), 'scenarios/paper.yaml',
@@ -128,6 +132,9 @@ def run_once(mode: str, domain: int, duration_s: float) -> dict[str, object]:
         if not (out / 'summary.json').exists() or connected is None:
             return {**row, 'error': (output.strip().splitlines() or ['no summary'])[-1][:200]}
         summary = json.loads((out / 'summary.json').read_text())
+        simulated_reached = summary['simulated']['t_consensus_s'] is not None
+        if keep is not None and summary['consensus_reached'] != simulated_reached:
+            row['kept'] = str(shutil.copytree(out, keep / f'{mode}-{domain}-{launched_ns}'))
     first = summary['discovery_profile']['first_status_s'].values()
     zygote = spawned.get('forkserver') or {}
     row.update(memory or {})
@@ -139,7 +146,10 @@ def run_once(mode: str, domain: int, duration_s: float) -> dict[str, object]:
         'processes': summary['processes'], 'consensus_reached': summary['consensus_reached'],
         'invariant_held': summary['invariant_held'], 'within_bound': summary['within_bound'],
         't_consensus_s': summary['t_consensus_s'],
-        'simulated_t_consensus_s': summary['simulated']['t_consensus_s'],
+        'simulated_t_consensus_s': summary['simulated']['t_consensus_s'], 'v_final': summary['v_final'],
+        'rate_min_hz': min(summary['achieved_rate_hz'].values(), default=None),
+        'late_max': max(summary['late_tick_fraction'].values(), default=None),
+        'died': [d['label'] for d in summary.get('died', [])],
     })
     return row
 
@@ -169,14 +179,19 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--duration', type=float, default=2.0,
                         help='experiment length per run [s] (default 2)')
     parser.add_argument('--domain', type=int, default=60, help='first ROS_DOMAIN_ID; run k uses +k mod 10')
+    parser.add_argument('--modes', default=','.join(MODES), help='fork, spawn or fork,spawn (the default)')
+    parser.add_argument('--keep', type=Path, help='copy the output of a run judged unlike the simulator here')
     args = parser.parse_args(argv)
     if args.runs < 1 or args.duration <= 0:
         parser.error('--runs must be >= 1 and --duration > 0')
-    rows: dict[str, list[dict[str, object]]] = {mode: [] for mode in MODES}
+    modes_asked = tuple(m for m in MODES if m in args.modes.split(','))
+    if not modes_asked:
+        parser.error(f'--modes {args.modes}: expected fork, spawn or both')
+    rows: dict[str, list[dict[str, object]]] = {mode: [] for mode in modes_asked}
     began, loads = time.monotonic(), [load_average()]
     for k in range(args.runs):
-        for mode in (MODES if k % 2 == 0 else MODES[::-1]):
-            row = run_once(mode, args.domain + (2 * k + (mode == 'spawn')) % 10, args.duration)
+        for mode in (modes_asked if k % 2 == 0 else modes_asked[::-1]):
+            row = run_once(mode, args.domain + (2 * k + (mode == 'spawn')) % 10, args.duration, args.keep)
             rows[mode].append(row)
             loads.append(load_average())
             shown = {key: row[key] for key in SHOWN if row.get(key) is not None}
