@@ -217,12 +217,31 @@ def replace_section(text: str, name: str, body: str) -> str:
     return pattern.sub(lambda m: m.group(1) + body + '\n' + m.group(2), text)
 
 
+def second_round_body(stamp: str, on: str, results: dict[str, list[Row]]) -> str:
+    return f'Measured {stamp} by `make bench` (the same run as the table below) on {on}.\n\n' + \
+        second_round_table(results)
+
+
+def judge_again(doc: Path) -> int:
+    """Rewrite the issue-15 targets table from the raw rows the last full run saved beside ``doc``."""
+    raw = json.loads(doc.with_suffix('.json').read_text(encoding='utf-8'))
+    body = second_round_body(raw['measured'], raw['machine'], raw['results'])
+    print(body)
+    doc.write_text(replace_section(doc.read_text(encoding='utf-8'), 'targets2', body), encoding='utf-8')
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument('--only', nargs='*', choices=sorted(BENCHMARKS), help='run only these benchmarks')
     parser.add_argument('--doc', type=Path, default=DOC,
                         help='Markdown file to rewrite (default docs/benchmarks.md)')
+    parser.add_argument('--judge-again', action='store_true',
+                        help="measure nothing: judge the issue-15 targets again from the raw rows of the "
+                             "last full run (the doc's .json beside it), after a change to how one is judged")
     args = parser.parse_args(argv)
+    if args.judge_again:
+        return judge_again(args.doc)
     stamp = datetime.datetime.now(datetime.UTC).strftime('%Y-%m-%d %H:%M UTC')
     began = time.monotonic()
     results: dict[str, list[Row]] = {}
@@ -242,8 +261,7 @@ def main(argv: list[str] | None = None) -> int:
                 f'{time.monotonic() - began:.0f} s) on {machine()}.\n\n{targets_table(results)}')
         print(body, flush=True)
         sections['targets'] = body
-        sections['targets2'] = (f'Measured {stamp} by `make bench` (the same run as the table above) on '
-                                f'{machine()}.\n\n{second_round_table(results)}')
+        sections['targets2'] = second_round_body(stamp, machine(), results)
         print(sections['targets2'], flush=True)
     # Read at the end, not the start: a run takes minutes and the file may be edited meanwhile.
     text = args.doc.read_text(encoding='utf-8') if args.doc.exists() else '# Benchmarks\n'

@@ -59,12 +59,14 @@ def test_a_benchmark_that_did_not_run_is_a_row_not_met() -> None:
     assert table.count('did not run') == 5
 
 
-def test_a_saturated_floor_comparison_is_not_met_whatever_its_ratio() -> None:
+def test_a_saturated_floor_comparison_needs_the_cpu_per_tick_within_the_ratio_too() -> None:
     results = _results(discovery=1.8, pss=380, rate=31e6, plain=14e6, sat_s=19, ratio=1.0, live=10.5,
                        simulated=10.0)
     results['floor'][0].update(saturated=True, ratio_per_tick=1.4)
     table = second_round_table(results)
     assert _verdicts(table)[4] == '**NOT met**' and 'per agent tick 1.40x' in table
+    results['floor'][0].update(ratio_per_tick=1.2)
+    assert _verdicts(second_round_table(results))[4] == 'met'
 
 
 def test_a_failed_start_up_run_is_not_met() -> None:

@@ -213,15 +213,15 @@ def _floor_target(t: Targets) -> None:
         return
     row = rows[-1]
     ratio = float(row['ratio'])
-    # Saturated, the network runs below its rate and its cores are the machine's: equal cores then say
-    # nothing, and the cost per agent tick is the figure that still compares.
+    # Saturated (an agent of either side below 95% of its rate), cores are capped by the machine and
+    # a heavier network shows as fewer ticks, not more cores: the CPU per agent tick must hold too.
     per_tick = float(row['ratio_per_tick'])
-    saturated = f'; saturated (an agent below 95% of 200 Hz): per agent tick {per_tick:.2f}x' if row.get(
-        'saturated') else ''
+    saturated = (f'; saturated (an agent below 95% of 200 Hz in a run): per agent tick {per_tick:.2f}x'
+                 if row.get('saturated') else '')
     t.add('4. paper network, a process per node, 200 Hz: CPU <= 1.25x the floor of its exact traffic',
           f"network {float(row['network_cores']):.2f} cores against the floor's "
           f"{float(row['floor_cores']):.2f} (medians of {len(row['runs'])} interleaved pairs): "
-          f"{ratio:.2f}x{saturated}", ratio <= 1.25 and not row.get('saturated'))
+          f"{ratio:.2f}x{saturated}", ratio <= 1.25 and (not row.get('saturated') or per_tick <= 1.25))
 
 
 def _largest_target(t: Targets) -> None:
