@@ -26,7 +26,7 @@ from ftrc_runner.forkclient import ForkServerError
 from ftrc_runner.forkserver import NotForkSafe, check_fork_safe
 from ftrc_runner.supervisor import StartMethod, Supervisor
 
-from .ros_helpers import REPO, alive, child_pids, events, kill_group, ros_env, wait_for
+from .ros_helpers import REPO, alive, child_pids, events, run_network, wait_for
 
 SLEEPER = 'import os, time\nprint("up", os.environ.get("OPENBLAS_NUM_THREADS"), flush=True)\ntime.sleep(60)\n'
 QUITTER = 'import sys\nprint("argv", sys.argv[1:], flush=True)\nraise SystemExit(3)\n'
@@ -142,29 +142,13 @@ def test_forked_nodes_die_within_a_second_of_the_runners_sigkill(tmp_path, zygot
                 pass
 
 
-def _run(out: Path, domain: int, mode: str) -> subprocess.CompletedProcess[str]:
-    command = [sys.executable, str(REPO / 'scripts' / 'run_network.py'), '--quiet', '--out', str(out),
-               '--domain-id', str(domain), '--duration', '3', '--set', 'bag.record=false', '--start', mode]
-    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                               env=ros_env(domain), cwd=REPO, start_new_session=True)
-    try:
-        stdout, stderr = process.communicate(timeout=120)
-        return subprocess.CompletedProcess(command, process.returncode, stdout, stderr)
-    finally:
-        kill_group(process)
-        for pid in child_pids(out):
-            try:
-                os.killpg(pid, signal.SIGKILL)
-            except (ProcessLookupError, PermissionError):
-                pass
-
-
 @pytest.mark.ros
 @pytest.mark.slow
-@pytest.mark.parametrize(('mode', 'domain'), [('fork', 66), ('spawn', 67)])
-def test_the_paper_network_is_ready_and_judged_alike_forked_or_spawned(tmp_path, mode, domain):
+@pytest.mark.parametrize('mode', ['fork', 'spawn'])
+def test_the_paper_network_is_ready_and_judged_alike_forked_or_spawned(tmp_path, mode):
     out = tmp_path / 'run'
-    done = _run(out, domain, mode)
+    done = run_network(out, '--quiet', '--duration', '3', '--set', 'bag.record=false', '--start', mode,
+                       timeout_s=120)
     assert done.returncode == 0, done.stderr
     record = events(out)
     spawned = next(e for e in record if e['event'] == 'spawned')
