@@ -77,7 +77,9 @@ def test_a_replay_onto_a_live_run_is_refused_and_when_forced_reported_as_an_intr
             time.sleep(1.0)  # the listener is discovered
             seen['refused'] = _replay(bag, env)
             seen['forced_from_ns'] = time.time_ns()
-            seen['forced'] = _replay(bag, env, '--force', '--wait', '1')
+            # Publishers made after the graph wait must match the listener first: on a loaded 2-core
+            # machine a new endpoint reaches every participant of a 17-process run in 1-2 s.
+            seen['forced'] = _replay(bag, env, '--force', '--wait', '3')
             seen['forced_to_ns'] = time.time_ns()
             time.sleep(1.0)  # the monitor's audit runs every 0.5 s
             stop.touch()
