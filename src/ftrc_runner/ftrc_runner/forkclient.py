@@ -27,6 +27,7 @@ from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import IO
 
+from .cleaner import process_alive
 from .forkserver import MESSAGE_BYTES, SINGLE_THREAD_ENV
 
 #: How long the zygote may take to import everything before a run gives up on it [s].
@@ -209,11 +210,5 @@ class ForkServer:
 def _wait_gone(pid: int, timeout_s: float) -> None:
     """Wait until ``pid`` has no live thread (a zombie counts as gone), at most ``timeout_s`` [s]."""
     deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        try:
-            state = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()[0]
-        except OSError:
-            return
-        if state in ('Z', 'X'):
-            return
+    while time.monotonic() < deadline and process_alive(pid):
         time.sleep(0.02)
