@@ -5,10 +5,9 @@ field; given ``bytes`` it hands them to the middleware as they are
 (``publish_raw``).  The bytes are the ones ``rclpy.serialization`` gives for
 the same message (checked at construction and in ``tests/test_host_states.py``),
 so every subscriber, ``ros2 topic echo`` included, sees the same messages.
-On this machine 50 ``std_msgs/Float64`` cost 247 us as bytes against 375 us
-as objects (one subscriber, best of 15 rounds), and a host's ``/states``
-array 11 us against 28 us: the layout's two nested messages are what the
-conversion is slow at.
+The conversion is the part of a publish a host pays per agent and per tick,
+and for a host's ``/states`` array most of it is the layout's two nested
+messages.
 
 >>> wire = Float64Wire()
 >>> [len(b) for b in wire.encode(np.array([1.0, 2.5]))]
